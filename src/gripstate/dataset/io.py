@@ -1,0 +1,330 @@
+"""Reading and writing datasets: Parquet (file or folder) with JSON metadata, or CSV.
+
+On disk a dataset is one of:
+
+* a folder holding ``metadata.json`` and one or more ``*.parquet`` files (any depth, read in
+  sorted path order) -- what gripstate writes;
+* a single ``NAME.parquet`` file; its metadata sits beside it in ``NAME.meta.json`` and is also
+  embedded in the Parquet schema under the key ``gripstate``;
+* a ``NAME.csv`` file with the same columns; metadata optional (``NAME.meta.json``), else the
+  hand given by the caller (default: the Robotiq 3F).
+
+Writes are atomic: everything goes to a temporary sibling first and is renamed into place, so a
+failed write never leaves a half-written dataset or destroys the previous one.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from gripstate.dataset.schema import (
+    GRASP,
+    OBJECT,
+    TIME,
+    DatasetError,
+    DatasetMetadata,
+)
+from gripstate.dataset.sequences import GraspSequence, SequenceBatch, sequences_from_frame
+from gripstate.dataset.validate import Issue, validate_frame
+from gripstate.hand import Hand
+
+__all__ = [
+    "Dataset",
+    "load_dataset",
+    "write_dataset",
+    "read_metadata",
+    "atomic_write_text",
+    "METADATA_FILE",
+    "PARQUET_METADATA_KEY",
+]
+
+METADATA_FILE = "metadata.json"
+PARQUET_METADATA_KEY = b"gripstate"
+MAX_ISSUES_IN_MESSAGE = 20
+
+
+def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file in the same folder, then rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _sidecar(path: Path) -> Path:
+    return path.with_name(path.name.rsplit(".", 1)[0] + ".meta.json")
+
+
+@dataclass
+class Dataset:
+    """A dataset in memory: the table, its metadata and where it came from.
+
+    Attributes:
+        frame: all rows, grasps contiguous, original extra columns kept.
+        metadata: format version, hand, rates, provenance.
+        source: path it was read from (for messages).
+    """
+
+    frame: pd.DataFrame
+    metadata: DatasetMetadata
+    source: str = "<memory>"
+
+    @property
+    def hand(self) -> Hand:
+        return self.metadata.hand
+
+    @property
+    def grasp_ids(self) -> list[str]:
+        """Grasp ids in order of first appearance."""
+        return list(pd.unique(self.frame[GRASP].astype(str)))
+
+    def grasp_objects(self) -> dict[str, str]:
+        """grasp id -> object name."""
+        first = self.frame.drop_duplicates(GRASP)
+        return dict(zip(first[GRASP].astype(str), first[OBJECT].astype(str), strict=True))
+
+    def sequences(self) -> list[GraspSequence]:
+        """One :class:`GraspSequence` per grasp, in order of first appearance."""
+        return sequences_from_frame(self.frame, self.hand)
+
+    def batch(self, grasps: list[str] | None = None) -> SequenceBatch:
+        """Padded arrays of the given grasps (default all), see :class:`SequenceBatch`."""
+        seqs = self.sequences()
+        if grasps is not None:
+            by_id = {s.grasp: s for s in seqs}
+            unknown = [g for g in grasps if g not in by_id]
+            if unknown:
+                raise DatasetError(f"{self.source}: unknown grasp ids {unknown[:5]}")
+            seqs = [by_id[g] for g in grasps]
+        return SequenceBatch.from_sequences(seqs, self.hand.finger_names)
+
+    def subset(self, grasps: list[str]) -> Dataset:
+        keep = set(grasps)
+        frame = self.frame[self.frame[GRASP].astype(str).isin(keep)].reset_index(drop=True)
+        return Dataset(frame, self.metadata, self.source)
+
+
+def _data_files(path: Path) -> list[Path]:
+    if path.is_dir():
+        return sorted(path.rglob("*.parquet")) or sorted(path.rglob("*.csv"))
+    return [path]
+
+
+def read_metadata(path: str | os.PathLike[str]) -> DatasetMetadata | None:
+    """Metadata of a dataset at ``path`` (folder, Parquet or CSV), or None if it has none."""
+    path = Path(path)
+    candidates = [path / METADATA_FILE] if path.is_dir() else [_sidecar(path)]
+    for c in candidates:
+        if c.exists():
+            try:
+                d = json.loads(c.read_text(encoding="utf-8"))
+            except json.JSONDecodeError as e:
+                raise DatasetError(f"{c}: not valid JSON ({e.msg} at line {e.lineno})") from None
+            return DatasetMetadata.from_dict(d, source=str(c))
+    if path.is_file() and path.suffix == ".parquet":
+        try:
+            meta = pq.read_schema(path).metadata or {}
+        except (pa.ArrowInvalid, OSError) as e:
+            raise DatasetError(f"{path}: not a readable Parquet file ({e})") from None
+        if PARQUET_METADATA_KEY in meta:
+            return DatasetMetadata.from_dict(
+                json.loads(meta[PARQUET_METADATA_KEY]), source=f"{path} (embedded metadata)"
+            )
+    return None
+
+
+def _read_table(path: Path) -> pd.DataFrame:
+    try:
+        if path.suffix == ".parquet":
+            return pd.read_parquet(path)
+        if path.suffix == ".csv":
+            return pd.read_csv(path, dtype={GRASP: str, OBJECT: str})
+    except (pa.ArrowInvalid, OSError, ValueError, pd.errors.ParserError) as e:
+        raise DatasetError(f"{path}: cannot read the table ({e})") from None
+    except pd.errors.EmptyDataError:
+        return pd.DataFrame()
+    raise DatasetError(f"{path}: unknown file type {path.suffix!r}; expected .parquet or .csv")
+
+
+def _check_metadata_hand(meta: DatasetMetadata, hand: Hand | None, source: str) -> list[Issue]:
+    if hand is None:
+        return []
+    unknown = [f for f in meta.hand.finger_names if f not in hand.finger_names]
+    if unknown:
+        return [Issue(source, f"metadata names unknown fingers {unknown}; hand {hand.name!r} has "
+                              f"{list(hand.finger_names)}")]
+    return []
+
+
+def _raise(issues: list[Issue], source: str) -> None:
+    head = "\n  ".join(str(i) for i in issues[:MAX_ISSUES_IN_MESSAGE])
+    more = len(issues) - MAX_ISSUES_IN_MESSAGE
+    tail = f"\n  ... and {more} more" if more > 0 else ""
+    raise DatasetError(f"{source}: {len(issues)} problem(s) with the dataset:\n  {head}{tail}",
+                       issues)
+
+
+def iter_issues(path: str | os.PathLike[str], hand: Hand | None = None) -> Iterator[Issue]:
+    """Every violation of the contract in the dataset at ``path`` (nothing raised for data)."""
+    path = Path(path)
+    if not path.exists():
+        raise DatasetError(f"{path}: no such file or folder")
+    meta = read_metadata(path)
+    yield from _check_metadata_hand(meta, hand, str(path)) if meta else ()
+    h = meta.hand if meta else (hand or DatasetMetadata().hand)
+    files = _data_files(path)
+    if not files:
+        yield Issue(str(path), "the folder holds no .parquet or .csv files")
+        return
+    seen: dict[str, str] = {}
+    for f in files:
+        frame = _read_table(f)
+        yield from validate_frame(frame, h, str(f))
+        if GRASP in frame:
+            for g in pd.unique(frame[GRASP].astype(str)):
+                if g in seen:
+                    yield Issue(str(f), f"grasp also appears in {seen[g]}", GRASP, grasp=g)
+                seen[g] = str(f)
+
+
+def load_dataset(
+    path: str | os.PathLike[str], hand: Hand | None = None, validate: bool = True
+) -> Dataset:
+    """Read a dataset (folder, Parquet or CSV) and check it against the contract.
+
+    Args:
+        path: dataset folder, ``.parquet`` or ``.csv`` file.
+        hand: expected hand; used for CSV without metadata and checked against metadata.
+        validate: check every row (raises :class:`DatasetError` listing all violations).
+    """
+    path = Path(path)
+    if not path.exists():
+        raise DatasetError(f"{path}: no such file or folder")
+    meta = read_metadata(path)
+    if meta is None:
+        meta = DatasetMetadata(hand=hand) if hand is not None else DatasetMetadata()
+        meta.provenance = {"note": f"no metadata found beside {path}; defaults assumed"}
+    issues = _check_metadata_hand(meta, hand, str(path))
+    frames = []
+    files = _data_files(path)
+    if not files:
+        _raise([Issue(str(path), "the folder holds no .parquet or .csv files")], str(path))
+    for f in files:
+        frame = _read_table(f)
+        if validate:
+            issues += validate_frame(frame, meta.hand, str(f))
+        frames.append(frame)
+    if issues:
+        _raise(issues, str(path))
+    frame = pd.concat(frames, ignore_index=True) if len(frames) > 1 else frames[0]
+    frame[GRASP] = frame[GRASP].astype(str)
+    frame[OBJECT] = frame[OBJECT].astype(str)
+    return Dataset(frame, meta, str(path))
+
+
+def _normalise_for_write(frame: pd.DataFrame, hand: Hand) -> pd.DataFrame:
+    out = frame.copy()
+    out[GRASP] = out[GRASP].astype(str)
+    out[OBJECT] = out[OBJECT].astype(str)
+    for c in [TIME, *hand.g_columns, *hand.c_columns, *hand.q_columns]:
+        if c in out:
+            out[c] = out[c].astype(np.float64)
+    return out
+
+
+def write_dataset(
+    frame: pd.DataFrame,
+    path: str | os.PathLike[str],
+    metadata: DatasetMetadata,
+    overwrite: bool = False,
+    validate: bool = True,
+) -> Path:
+    """Write a dataset atomically.
+
+    ``path`` ending in ``.parquet`` or ``.csv`` writes one file (plus ``.meta.json``);
+    anything else writes a folder with ``metadata.json`` and ``data/part-00000.parquet``.
+
+    Args:
+        frame: the table (see :mod:`gripstate.dataset.schema`).
+        path: destination.
+        metadata: written beside the data (and inside Parquet files).
+        overwrite: replace an existing dataset at ``path``.
+        validate: refuse to write a table that violates the contract.
+    Returns:
+        the path written.
+    """
+    path = Path(path)
+    if path.exists() and not overwrite:
+        raise DatasetError(f"{path}: already exists (pass overwrite=True / --overwrite)")
+    if validate:
+        issues = validate_frame(frame, metadata.hand, str(path))
+        if issues:
+            _raise(issues, f"refusing to write {path}")
+    frame = _normalise_for_write(frame, metadata.hand)
+    meta_json = json.dumps(metadata.to_dict(), indent=2, default=_json_default)
+    path.parent.mkdir(parents=True, exist_ok=True)
+
+    if path.suffix in (".parquet", ".csv"):
+        tmp = path.with_name(f".{path.name}.tmp")
+        try:
+            if path.suffix == ".parquet":
+                _write_parquet(frame, tmp, meta_json)
+            else:
+                frame.to_csv(tmp, index=False)
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
+        atomic_write_text(_sidecar(path), meta_json)
+        return path
+
+    tmpdir = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    try:
+        (tmpdir / "data").mkdir()
+        _write_parquet(frame, tmpdir / "data" / "part-00000.parquet", meta_json)
+        (tmpdir / METADATA_FILE).write_text(meta_json, encoding="utf-8")
+        if path.exists():
+            old = path.with_name(f".{path.name}.old")
+            shutil.rmtree(old, ignore_errors=True)
+            os.replace(path, old)
+            os.replace(tmpdir, path)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmpdir, path)
+    finally:
+        shutil.rmtree(tmpdir, ignore_errors=True)
+    return path
+
+
+def _write_parquet(frame: pd.DataFrame, path: Path, meta_json: str) -> None:
+    table = pa.Table.from_pandas(frame, preserve_index=False)
+    schema_meta = dict(table.schema.metadata or {})
+    schema_meta[PARQUET_METADATA_KEY] = meta_json.encode()
+    pq.write_table(table.replace_schema_metadata(schema_meta), path, compression="zstd")
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")

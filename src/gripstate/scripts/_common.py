@@ -1,0 +1,24 @@
+"""Helpers shared by the command modules: error reporting and console."""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+
+import typer
+from rich.console import Console
+
+console = Console(stderr=True)
+
+
+@contextlib.contextmanager
+def user_errors() -> Iterator[None]:
+    """Turn expected errors (bad input) into a one-message exit with status 2."""
+    from gripstate.dataset.schema import DatasetError
+    from gripstate.hand import HandError
+
+    try:
+        yield
+    except (DatasetError, HandError, FileNotFoundError, ValueError) as e:
+        console.print(f"[bold red]error:[/] {e}", highlight=False)
+        raise typer.Exit(2) from None

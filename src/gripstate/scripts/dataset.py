@@ -1,0 +1,60 @@
+"""``gripstate validate`` and ``gripstate info``: check and summarise a dataset."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+from gripstate.scripts._common import console, user_errors
+
+
+def validate(
+    path: Path = typer.Argument(..., help="Dataset folder, .parquet or .csv file."),
+) -> None:
+    """Check a dataset against the gripstate format; list every violation."""
+    from gripstate.dataset.io import iter_issues
+
+    with user_errors():
+        issues = list(iter_issues(path))
+    if issues:
+        for i in issues:
+            typer.echo(str(i), err=True)
+        console.print(f"[bold red]{path}: {len(issues)} problem(s)[/]")
+        raise typer.Exit(1)
+    console.print(f"[green]{path}: valid gripstate dataset[/]")
+
+
+def info(
+    path: Path = typer.Argument(..., help="Dataset folder, .parquet or .csv file."),
+    as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+) -> None:
+    """Summarise a dataset: grasps, objects, rows, rates, value ranges, missing ground truth."""
+    from gripstate.dataset.io import load_dataset
+    from gripstate.dataset.summary import summarise
+
+    with user_errors():
+        summary = summarise(load_dataset(path))
+    if as_json:
+        typer.echo(json.dumps(summary, indent=2))
+        return
+    from rich.table import Table
+
+    console.print(f"[bold]{path}[/]  hand {summary['hand']}, format v{summary['format_version']}")
+    console.print(
+        f"{summary['grasps']} grasps, {summary['objects']} objects, {summary['rows']} rows, "
+        f"{summary['duration_s']['mean']:.2f} s per grasp on average; sensor rate "
+        f"{summary['rates_hz']['sensors']} Hz (measured {summary['rates_hz']['measured']:.1f} Hz), "
+        f"ground truth {summary['rates_hz']['ground_truth']} Hz"
+    )
+    table = Table("column", "min", "max", "missing")
+    for col, r in summary["columns"].items():
+        table.add_row(col, f"{r['min']:.4g}", f"{r['max']:.4g}", f"{r['missing_fraction']:.1%}")
+    console.print(table)
+    console.print(f"missing ground truth: {summary['missing_ground_truth_fraction']:.1%} of values")
+
+
+def register(app: typer.Typer) -> None:
+    app.command()(validate)
+    app.command()(info)

@@ -177,7 +177,8 @@ class Hand:
             return self.fingers[self._index[name]]
         except KeyError:
             raise HandError(
-                f"hand {self.name}: unknown finger {name!r}; expected one of {list(self.finger_names)}"
+                f"hand {self.name}: unknown finger {name!r}; "
+                f"expected one of {list(self.finger_names)}"
             ) from None
 
     # ---- limits as arrays ------------------------------------------------------------------
@@ -263,7 +264,9 @@ class Hand:
                 notes=str(d.get("notes", "")),
             )
         except KeyError as e:
-            raise HandError(f"{source}: missing field {e.args[0]!r} in the hand description") from None
+            raise HandError(
+                f"{source}: missing field {e.args[0]!r} in the hand description"
+            ) from None
         except (TypeError, ValueError) as e:
             if isinstance(e, HandError):
                 raise HandError(f"{source}: {e}") from None
@@ -274,8 +277,9 @@ def _deg(x: float) -> float:
     return math.radians(x)
 
 
-def _robotiq_finger(name: str, base: tuple[float, float, float], direction: tuple[float, float],
-                    role: str) -> Finger:
+def _robotiq_finger(
+    name: str, base: tuple[float, float, float], direction: tuple[float, float], role: str
+) -> Finger:
     # Limits: Franchi & Hauser convention (robotiq-3f.md, "Fingers and joints").
     # Link lengths: ROS URDF / Klampt, joint1->joint2 57.15 mm, joint2->joint3 39 mm, distal 38 mm.
     return Finger(
@@ -297,7 +301,9 @@ ROBOTIQ_3F = Hand(
     fingers=(
         # Palm layout from Klampt's frame (robotiq-3f.md): A at (-40, 0, 39) mm, B/C at
         # (43, +-37, 38) mm, z out of the palm. A closes toward +x, B and C toward -x.
-        _robotiq_finger("A", (-0.040, 0.0, 0.039), (1.0, 0.0), "opposing thumb (ROS finger_middle)"),
+        _robotiq_finger(
+            "A", (-0.040, 0.0, 0.039), (1.0, 0.0), "opposing thumb (ROS finger_middle)"
+        ),
         _robotiq_finger("B", (0.043, 0.037, 0.038), (-1.0, 0.0), "scissor side (ROS finger_1)"),
         _robotiq_finger("C", (0.043, -0.037, 0.038), (-1.0, 0.0), "scissor side (ROS finger_2)"),
     ),

@@ -169,8 +169,13 @@ def _check_metadata_hand(meta: DatasetMetadata, hand: Hand | None, source: str) 
         return []
     unknown = [f for f in meta.hand.finger_names if f not in hand.finger_names]
     if unknown:
-        return [Issue(source, f"metadata names unknown fingers {unknown}; hand {hand.name!r} has "
-                              f"{list(hand.finger_names)}")]
+        return [
+            Issue(
+                source,
+                f"metadata names unknown fingers {unknown}; hand {hand.name!r} has "
+                f"{list(hand.finger_names)}",
+            )
+        ]
     return []
 
 
@@ -178,8 +183,9 @@ def _raise(issues: list[Issue], source: str) -> None:
     head = "\n  ".join(str(i) for i in issues[:MAX_ISSUES_IN_MESSAGE])
     more = len(issues) - MAX_ISSUES_IN_MESSAGE
     tail = f"\n  ... and {more} more" if more > 0 else ""
-    raise DatasetError(f"{source}: {len(issues)} problem(s) with the dataset:\n  {head}{tail}",
-                       issues)
+    raise DatasetError(
+        f"{source}: {len(issues)} problem(s) with the dataset:\n  {head}{tail}", issues
+    )
 
 
 def iter_issues(path: str | os.PathLike[str], hand: Hand | None = None) -> Iterator[Issue]:

@@ -83,7 +83,9 @@ class DatasetMetadata:
         for name in ("sensor_rate_hz", "ground_truth_rate_hz"):
             v = getattr(self, name)
             if v is not None and not (isinstance(v, int | float) and v > 0):
-                raise DatasetError(f"metadata field {name!r}: expected a positive number, got {v!r}")
+                raise DatasetError(
+                    f"metadata field {name!r}: expected a positive number, got {v!r}"
+                )
 
     def to_dict(self) -> dict[str, Any]:
         return {

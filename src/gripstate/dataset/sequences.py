@@ -122,7 +122,9 @@ class SequenceBatch:
         return np.isfinite(self.q) & self.valid[:, :, None, None]
 
     @classmethod
-    def from_sequences(cls, seqs: list[GraspSequence], fingers: tuple[str, ...] = ()) -> SequenceBatch:
+    def from_sequences(
+        cls, seqs: list[GraspSequence], fingers: tuple[str, ...] = ()
+    ) -> SequenceBatch:
         if not seqs:
             raise DatasetError("cannot build a batch from zero sequences")
         N = len(seqs)
@@ -147,7 +149,11 @@ class SequenceBatch:
             grasps=[s.grasp for s in seqs],
             objects=[s.object for s in seqs],
             fingers=fingers or tuple(str(k) for k in range(F)),
-            t=t, g=g, c=c, q=q, lengths=lengths,
+            t=t,
+            g=g,
+            c=c,
+            q=q,
+            lengths=lengths,
         )
 
     def per_finger(self) -> SequenceBatch:
@@ -185,7 +191,10 @@ class SequenceBatch:
             grasps=[self.grasps[i] for i in idx],
             objects=[self.objects[i] for i in idx],
             fingers=self.fingers,
-            t=self.t[idx, :T], g=self.g[idx, :T], c=self.c[idx, :T], q=self.q[idx, :T],
+            t=self.t[idx, :T],
+            g=self.g[idx, :T],
+            c=self.c[idx, :T],
+            q=self.q[idx, :T],
             lengths=self.lengths[idx],
         )
 

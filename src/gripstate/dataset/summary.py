@@ -33,7 +33,9 @@ def summarise(ds: Dataset) -> dict[str, Any]:
         "grasps": int(f[GRASP].nunique()),
         "objects": int(f[OBJECT].nunique()),
         "rows": len(f),
-        "rows_per_object": {str(k): int(v) for k, v in f[OBJECT].value_counts().sort_index().items()},
+        "rows_per_object": {
+            str(k): int(v) for k, v in f[OBJECT].value_counts().sort_index().items()
+        },
         "duration_s": {"mean": float(dur.mean()), "min": float(dur.min()), "max": float(dur.max())},
         "rates_hz": {
             "sensors": ds.metadata.sensor_rate_hz,

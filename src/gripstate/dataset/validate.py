@@ -58,8 +58,13 @@ def _rows_issues(
         value = frame[column].iloc[r]
         value = value.item() if hasattr(value, "item") else value
         out.append(
-            Issue(file, f"{what} (value {value!r})", column, int(r),
-                  None if grasps is None else str(grasps[r]))
+            Issue(
+                file,
+                f"{what} (value {value!r})",
+                column,
+                int(r),
+                None if grasps is None else str(grasps[r]),
+            )
         )
     if idx.size > MAX_ROWS_PER_ISSUE:
         out.append(Issue(file, f"{idx.size - MAX_ROWS_PER_ISSUE} more rows: {what}", column))
@@ -116,7 +121,10 @@ def validate_frame(frame: pd.DataFrame, hand: Hand, file: str) -> list[Issue]:
         if v is not None:
             bad = np.isfinite(v) & ((v < hand.motor_min) | (v > hand.motor_max))
             issues += _rows_issues(
-                file, frame, bad, c,
+                file,
+                frame,
+                bad,
+                c,
                 f"motor position outside {hand.motor_min}..{hand.motor_max}",
             )
     for c in hand.c_columns:
@@ -142,6 +150,7 @@ def validate_frame(frame: pd.DataFrame, hand: Hand, file: str) -> list[Issue]:
         starts = pd.Series(g).ne(pd.Series(g).shift(1)).to_numpy()
         counts = pd.Series(g[starts]).value_counts()
         for name in counts[counts > 1].index[:MAX_ROWS_PER_ISSUE]:
-            issues.append(Issue(file, "rows of this grasp are not contiguous", GRASP,
-                                grasp=str(name)))
+            issues.append(
+                Issue(file, "rows of this grasp are not contiguous", GRASP, grasp=str(name))
+            )
     return issues

@@ -157,10 +157,10 @@ def _read_table(path: Path) -> pd.DataFrame:
             return pd.read_parquet(path)
         if path.suffix == ".csv":
             return pd.read_csv(path, dtype={GRASP: str, OBJECT: str})
-    except (pa.ArrowInvalid, OSError, ValueError, pd.errors.ParserError) as e:
-        raise DatasetError(f"{path}: cannot read the table ({e})") from None
     except pd.errors.EmptyDataError:
         return pd.DataFrame()
+    except (pa.ArrowInvalid, OSError, ValueError, pd.errors.ParserError) as e:
+        raise DatasetError(f"{path}: cannot read the table ({e})") from None
     raise DatasetError(f"{path}: unknown file type {path.suffix!r}; expected .parquet or .csv")
 
 

@@ -1,0 +1,67 @@
+"""Estimators: open-loop, analytical (Franchi & Hauser) and learned, behind one interface.
+
+``load_estimator(spec, hand)`` resolves a spec as a user writes it on the command line:
+``openloop``, ``analytical`` (optionally ``analytical:0.6`` for another contact threshold), or the
+path of a trained run folder.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from gripstate.estimators.analytical import AnalyticalEstimator
+from gripstate.estimators.base import Estimator, Stream
+from gripstate.estimators.openloop import OpenLoopEstimator
+from gripstate.hand import ROBOTIQ_3F, Hand
+
+__all__ = [
+    "AnalyticalEstimator",
+    "Estimator",
+    "OpenLoopEstimator",
+    "Stream",
+    "BUILTIN_ESTIMATORS",
+    "load_estimator",
+]
+
+BUILTIN_ESTIMATORS = ("openloop", "analytical")
+
+
+def load_estimator(spec: str | Path, hand: Hand = ROBOTIQ_3F) -> Estimator:
+    """An estimator from a name or a run folder.
+
+    Args:
+        spec: ``"openloop"``, ``"analytical"``, ``"analytical:<threshold>"``, or a path to a
+            run folder written by ``gripstate train``.
+        hand: the hand of the data (built-in estimators); a run folder carries its own and
+            is checked against it.
+    Raises:
+        ValueError: unknown name, or a path that does not exist.
+    """
+    text = str(spec)
+    name, _, arg = text.partition(":")
+    if name == "openloop" and not arg:
+        return OpenLoopEstimator(hand)
+    if name == "analytical":
+        if not arg:
+            return AnalyticalEstimator(hand)
+        try:
+            return AnalyticalEstimator(hand, threshold=float(arg))
+        except ValueError:
+            raise ValueError(
+                f"estimator {text!r}: expected 'analytical:<threshold in [0, 1]>'"
+            ) from None
+    path = Path(text)
+    if path.is_dir():
+        from gripstate.estimators.networks import load_run
+
+        est = load_run(path)
+        if est.hand.finger_names != hand.finger_names:
+            raise ValueError(
+                f"{path}: the run was trained for hand {est.hand.name!r} with fingers "
+                f"{list(est.hand.finger_names)}, the data has {list(hand.finger_names)}"
+            )
+        return est
+    raise ValueError(
+        f"estimator {text!r}: expected one of {list(BUILTIN_ESTIMATORS)} or a run folder "
+        "(no such folder)"
+    )

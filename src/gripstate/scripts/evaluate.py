@@ -1,0 +1,180 @@
+"""``gripstate evaluate``: compare estimators on the same grasps; metrics, figures, report."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+from gripstate.scripts._common import console, user_errors
+
+SPLIT_FILE = "split.json"
+
+
+def read_grasp_list(path: Path) -> list[str]:
+    """Grasp ids from a split file.
+
+    Accepted: a run folder (its ``split.json``), a JSON file holding a list of ids or an
+    object with a ``"test"`` list (what ``gripstate train`` writes), or a text file with one
+    id per line (blank lines and ``#`` comments ignored).
+    """
+    if path.is_dir():
+        path = path / SPLIT_FILE
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such split file")
+    text = path.read_text(encoding="utf-8")
+    if path.suffix == ".json":
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{path}: not valid JSON ({e.msg} at line {e.lineno})") from None
+        if isinstance(data, dict):
+            if "test" not in data:
+                raise ValueError(f"{path}: expected a field 'test' (list of grasp ids)")
+            data = data["test"]
+        if not isinstance(data, list) or not all(isinstance(g, str | int) for g in data):
+            raise ValueError(f"{path}: expected a list of grasp ids (strings)")
+        ids = [str(g) for g in data]
+    else:
+        ids = [s.split("#", 1)[0].strip() for s in text.splitlines()]
+        ids = [s for s in ids if s]
+    if not ids:
+        raise ValueError(f"{path}: the split holds no test grasps")
+    return ids
+
+
+def _run_splits(specs: list[str]) -> dict[str, dict]:
+    out = {}
+    for spec in specs:
+        f = Path(spec) / SPLIT_FILE
+        if Path(spec).is_dir() and f.is_file():
+            try:
+                out[spec] = json.loads(f.read_text(encoding="utf-8"))
+            except json.JSONDecodeError:
+                continue
+    return out
+
+
+def _parse_kinds(items: list[str]) -> dict[str, str]:
+    from gripstate.evaluation.findings import KINDS
+
+    kinds = {}
+    for item in items:
+        name, sep, kind = item.rpartition("=")
+        if not sep or not name or kind not in KINDS:
+            raise ValueError(f"--kind {item!r}: expected NAME=KIND with KIND one of {list(KINDS)}")
+        kinds[name] = kind
+    return kinds
+
+
+def evaluate(
+    runs: list[str] = typer.Argument(
+        None, help="Run folders of trained networks (gripstate train) to evaluate."
+    ),
+    data: Path = typer.Option(..., "--data", help="Dataset folder, .parquet or .csv file."),
+    estimator: list[str] = typer.Option(
+        [],
+        "--estimator",
+        "-e",
+        help="Built-in estimator or run folder: openloop, analytical, analytical:0.6, ... "
+        "(repeatable; default openloop and analytical when no run folder is given).",
+    ),
+    test_split: Path = typer.Option(
+        None,
+        "--test-split",
+        help="Grasps to evaluate: split.json (its 'test' list), a run folder, or a text file "
+        "with one id per line. Default: the runs' common test split, else every grasp.",
+    ),
+    out: Path = typer.Option(..., "--out", "-o", help="Output folder for the report."),
+    kind: list[str] = typer.Option(
+        [],
+        "--kind",
+        help="Role of an estimator in the findings, NAME=KIND (analytical, equal-finger, "
+        "entire-hand, learned, openloop, other); default from its description and name.",
+    ),
+    example_grasp: str = typer.Option(None, help="Grasp for Fig. 9 (default: median error)."),
+    bootstrap: int = typer.Option(1000, help="Bootstrap resamples of whole grasps."),
+    seed: int = typer.Option(0, help="Seed of the bootstrap."),
+    figures: bool = typer.Option(True, "--figures/--no-figures", help="Draw the figures."),
+    overwrite: bool = typer.Option(False, help="Replace a report already in --out."),
+) -> None:
+    """Compare estimators on the same grasps: Table II, Fig. 6-9, the paper's findings."""
+    from gripstate.dataset.io import load_dataset
+    from gripstate.estimators import load_estimator
+    from gripstate.evaluation import EvaluationConfig
+    from gripstate.evaluation import evaluate as run_evaluation
+
+    with user_errors():
+        if (out / "metrics.json").exists() and not overwrite:
+            raise ValueError(f"{out}: already holds a report (pass --overwrite to replace it)")
+        config = EvaluationConfig(
+            n_bootstrap=bootstrap, seed=seed, example_grasp=example_grasp, figures=figures
+        )
+        kinds = _parse_kinds(kind)
+        ds = load_dataset(data)
+        specs = list(runs or []) + list(estimator)
+        if not specs:
+            specs = ["openloop", "analytical"]
+        named = {}
+        for spec in specs:
+            est = load_estimator(spec, ds.hand)
+            name = est.name
+            if name in named:  # two runs with one name: tell them apart by folder
+                name = f"{est.name} ({Path(spec).name})"
+            named[name] = est
+
+        splits = _run_splits([s for s in specs if Path(s).is_dir()])
+        provenance: dict = {}
+        if test_split is not None:
+            grasps = read_grasp_list(test_split)
+            provenance = {"split_file": str(test_split), "n_test": len(grasps)}
+        else:
+            tests = {k: tuple(v.get("test") or ()) for k, v in splits.items() if v.get("test")}
+            if len(set(tests.values())) > 1:
+                raise ValueError(
+                    "the run folders were trained with different test splits "
+                    f"({', '.join(tests)}); pass --test-split to choose one"
+                )
+            if tests:
+                grasps = list(next(iter(tests.values())))
+                provenance = {"split_file": f"{next(iter(tests))}/{SPLIT_FILE}"}
+            else:
+                grasps = None
+                provenance = {"split_file": None, "note": "every grasp of the dataset"}
+                if splits:
+                    console.print(
+                        "[yellow]warning:[/] no test split given and the runs record none; "
+                        "evaluating on every grasp, including any the networks trained on"
+                    )
+        ids = set(grasps) if grasps is not None else set(ds.grasp_ids)
+        for run, split in splits.items():
+            seen = ids & set(split.get("train") or [])
+            if seen:
+                console.print(
+                    f"[yellow]warning:[/] {len(seen)} evaluated grasps were training data of "
+                    f"{run} (e.g. {sorted(seen)[:3]})"
+                )
+                provenance.setdefault("overlap_with_training", {})[run] = len(seen)
+        metrics = run_evaluation(
+            named, ds, grasps, out, config, kinds=kinds, provenance=provenance, progress=True
+        )
+
+    from rich.table import Table
+
+    joints = metrics["joints"]
+    table = Table("estimator", "part", *joints, "overall", title="mean absolute error (rad)")
+    for name, e in metrics["estimators"].items():
+        for part in ("whole_motion", "end_state"):
+            table.add_row(
+                name, part.replace("_", " "), *(f"{e[part][k]:.4f}" for k in [*joints, "overall"])
+            )
+    console.print(table)
+    for f in metrics["findings"]:
+        colour = {"holds": "green", "fails": "red"}.get(f["status"], "dim")
+        console.print(f"({f['id']}) {f['claim']} [{colour}]{f['status']}[/] ({f['summary']})")
+    console.print(f"report: {out / 'report.html'}  metrics: {out / 'metrics.json'}")
+
+
+def register(app: typer.Typer) -> None:
+    app.command()(evaluate)

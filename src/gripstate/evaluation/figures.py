@@ -39,7 +39,7 @@ JOINT_COLOURS = ("#d62728", "#2ca02c", "#1f77b4", "#9467bd", "#ff7f0e", "#8c564b
 ESTIMATOR_STYLES: tuple[Any, ...] = ("--", ":", "-.", (0, (5, 1, 1, 1, 1, 1)), (0, (8, 2)))
 ESTIMATOR_COLOURS = ("#7f7f7f", "#e377c2", "#ff7f0e", "#17becf", "#9467bd", "#8c564b")
 MAX_FLIERS = 300  # outliers drawn per box (evenly spaced in rank, extremes kept)
-MIN_BIN_COUNT = 5  # bins with fewer errors are not drawn in error_vs_motor
+MIN_BIN_COUNT = 20  # bins with fewer errors are not drawn in error_vs_motor
 
 
 def _plt():
@@ -178,10 +178,12 @@ def error_vs_motor(
             med = np.where(keep, np.asarray(b["median"], float)[:, j], np.nan)
             q25 = np.where(keep, np.asarray(b["q25"], float)[:, j], np.nan)
             q75 = np.where(keep, np.asarray(b["q75"], float)[:, j], np.nan)
-            ax.fill_between(x, q25, q75, color=col, alpha=0.12, lw=0)
+            ax.fill_between(x, q25, q75, color=col, alpha=0.08, lw=0)
             ax.plot(x, mean, color=col, lw=1.8, label=f"{label} mean")
             ax.plot(x, med, color=col, lw=1.2, ls="--", label=f"{label} median")
         ax.set_title(name, fontsize=10)
+        if "edges" in b:
+            ax.set_xlim(b["edges"][0], b["edges"][-1])
         ax.set_xlabel("motor position g (counts)")
         ax.grid(alpha=0.3)
         ax.set_ylim(bottom=0)
@@ -241,9 +243,9 @@ def grasp_trajectories(
         ax, axc = axes[0][f], axes[1][f]
         for j in range(truth.shape[2]):
             col = _joint_colour(j)
-            ax.plot(t, truth[:, f, j], color=col, lw=2.0)
+            ax.plot(t, truth[:, f, j], color=col, lw=2.6, alpha=0.4, solid_capstyle="round")
             for k, name in enumerate(predictions):
-                ax.plot(t, predictions[name][:, f, j], color=col, lw=1.4, ls=_style(k))
+                ax.plot(t, predictions[name][:, f, j], color=col, lw=1.5, ls=_style(k))
         for s in range(contacts.shape[2]):
             axc.plot(t, contacts[:, f, s], color=_joint_colour(s), lw=1.4)
         if contact_threshold is not None:
@@ -258,28 +260,23 @@ def grasp_trajectories(
             axc.set_ylabel("contact reading")
     sec = axes[0][-1].secondary_yaxis("right", functions=(np.degrees, np.radians))
     sec.set_ylabel("joint angle (deg)")
-    handles = [Line2D([], [], color=_joint_colour(j), lw=2) for j in range(len(joint_labels))]
-    labels = [f"{lab} / sensor {s}" for lab, s in zip(joint_labels, sensor_labels, strict=False)]
-    handles.append(Line2D([], [], color="black", lw=2))
-    labels.append("ground truth")
+    colours = [Line2D([], [], color=_joint_colour(j), lw=2.5) for j in range(len(joint_labels))]
+    colour_labels = [
+        f"{lab} / sensor {s}" for lab, s in zip(joint_labels, sensor_labels, strict=False)
+    ]
+    styles = [Line2D([], [], color="black", lw=2.6, alpha=0.4)]
+    style_labels = ["ground truth"]
     for k, name in enumerate(predictions):
-        handles.append(Line2D([], [], color="black", lw=1.4, ls=_style(k)))
-        labels.append(name)
+        styles.append(Line2D([], [], color="black", lw=1.5, ls=_style(k)))
+        style_labels.append(name)
     if contact_threshold is not None:
-        handles.append(Line2D([], [], color="0.5", lw=0.8, ls=":"))
-        labels.append(f"contact threshold {contact_threshold:g}")
-    fig.legend(
-        handles,
-        labels,
-        loc="lower center",
-        ncol=min(len(labels), 4),
-        fontsize=8,
-        bbox_to_anchor=(0.5, -0.01),
-        frameon=False,
-    )
+        styles.append(Line2D([], [], color="0.5", lw=0.8, ls=":"))
+        style_labels.append(f"contact threshold {contact_threshold:g}")
+    kw = dict(loc="lower center", fontsize=8.5, frameon=False, handlelength=3.0)
+    fig.legend(colours, colour_labels, ncol=len(colours), bbox_to_anchor=(0.5, 0.035), **kw)
+    fig.legend(styles, style_labels, ncol=len(styles), bbox_to_anchor=(0.5, -0.01), **kw)
     fig.suptitle(title, fontsize=11)
-    n_rows_legend = int(np.ceil(len(labels) / min(len(labels), 4)))
-    fig.tight_layout(rect=(0, 0.035 * n_rows_legend + 0.02, 1, 1))
+    fig.tight_layout(rect=(0, 0.09, 1, 1))
     return _save(fig, path, dpi)
 
 
@@ -368,8 +365,8 @@ def object_errors(
     ax.set_xlabel(xlabel)
     ax.grid(axis="x", alpha=0.3)
     sec = ax.secondary_xaxis("top", functions=(np.degrees, np.radians))
-    sec.set_xlabel("(deg)", fontsize=8)
+    sec.set_xlabel("mean absolute error, all joints (deg)", fontsize=9)
     ax.legend(fontsize=8, loc="lower right")
-    ax.set_title(title, fontsize=10)
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     return _save(fig, path, dpi)

@@ -71,6 +71,9 @@ class EvaluationConfig:
         example_grasp: grasp of Fig. 9 and the error-over-time figure; default the grasp of
             median error (mean over estimators).
         worst_k: worst grasps listed per estimator.
+        trajectory_estimators: estimators drawn in Fig. 9; default all when three or fewer,
+            else the best overall, the first analytical one and the next best (the paper
+            draws two: entire hand and analytical).
         figures: draw the figures (off: metrics and report only).
         embed_figures: embed the PNGs in report.html (else link them).
         dpi: resolution of the PNGs.
@@ -83,6 +86,7 @@ class EvaluationConfig:
     motor_bins: int = 24
     example_grasp: str | None = None
     worst_k: int = 5
+    trajectory_estimators: list[str] | None = None
     figures: bool = True
     embed_figures: bool = True
     dpi: int = 110
@@ -351,6 +355,27 @@ def _pick_example(
     return int(ranked[(ranked.size - 1) // 2]), worst
 
 
+def _trajectory_names(names: list[str], result: dict[str, Any], cfg: EvaluationConfig) -> list[str]:
+    if cfg.trajectory_estimators is not None:
+        unknown = [n for n in cfg.trajectory_estimators if n not in names]
+        if unknown:
+            raise ValueError(f"trajectory_estimators: unknown {unknown}; estimators: {names}")
+        return list(cfg.trajectory_estimators)
+    if len(names) <= 3:
+        return list(names)
+    est = result["estimators"]
+
+    def overall(n: str) -> float:
+        v = est[n]["whole_motion"]["overall"]
+        return math.inf if v is None else v
+
+    ranked = sorted(names, key=overall)
+    pick = [ranked[0]]
+    pick += [n for n in names if est[n]["kind"] == "analytical" and n not in pick][:1]
+    pick += [n for n in ranked if n not in pick][: 3 - len(pick)]
+    return [n for n in names if n in pick]
+
+
 def _draw_figures(
     out_dir: Path,
     names: list[str],
@@ -408,10 +433,11 @@ def _draw_figures(
         label = f"grasp {batch.grasps[i]} ({batch.objects[i]})"
         if key == "example":
             truth = np.where(batch.mask[i, :L], batch.q[i, :L], np.nan)
+            drawn = _trajectory_names(names, result, cfg)
             FIG.grasp_trajectories(
                 t,
                 truth,
-                {n: preds[n][i, :L] for n in names},
+                {n: preds[n][i, :L] for n in drawn},
                 batch.c[i, :L],
                 batch.fingers,
                 joint_labels,
@@ -422,8 +448,9 @@ def _draw_figures(
             )
             add(
                 "example_grasp",
-                f"Fig. 9: joint angles of {label}: truth solid, estimators "
-                "dashed/dotted (legend); contact readings below",
+                f"Fig. 9: joint angles of {label}: truth solid (pale), "
+                f"{', '.join(drawn)} dashed/dotted as in the legend; its contact readings "
+                "below, with the analytical model's contact threshold",
             )
             FIG.error_over_time(
                 t,

@@ -1,0 +1,11 @@
+"""Hardware stage: the real Robotiq 3F gripper (Modbus), the taxel board (serial), a simulated
+gripper server, and the live loop that streams joint-state estimates.
+
+Submodules are imported on use so that ``import gripstate.hardware`` stays cheap:
+
+* :mod:`~gripstate.hardware.robotiq_registers` -- register map and pure (de)coders;
+* :mod:`~gripstate.hardware.robotiq` -- :class:`RobotiqGripper` Modbus TCP / RTU client;
+* :mod:`~gripstate.hardware.simulated` -- simulated gripper behind a Modbus TCP server;
+* :mod:`~gripstate.hardware.taxels` -- contact-sensor board line protocol and reader;
+* :mod:`~gripstate.hardware.live` -- the 50 Hz live estimation loop and recorder.
+"""

@@ -1,0 +1,215 @@
+"""RobotiqGripper against the simulated gripper on a free loopback port (fake clock, no sleeps)."""
+
+from __future__ import annotations
+
+import socket
+import threading
+
+import pytest
+
+from gripstate.hardware.robotiq import (
+    GripperError,
+    GripperFault,
+    GripperTimeout,
+    RobotiqGripper,
+)
+from gripstate.hardware.robotiq_registers import (
+    ActivationStatus,
+    FingerCommand,
+    GraspMode,
+    GripperCommand,
+    MotionStatus,
+    ObjectStatus,
+    encode_command,
+)
+from gripstate.hardware.simulated import (
+    SimulatedGripper,
+    SimulatedGripperConfig,
+    SimulatedGripperServer,
+    parse_obstacles,
+)
+
+
+class FakeClock:
+    """Shared by the simulated gripper and the client: ``sleep`` advances time instantly."""
+
+    def __init__(self) -> None:
+        self.t = 100.0
+        self._lock = threading.Lock()
+
+    def __call__(self) -> float:
+        with self._lock:
+            return self.t
+
+    def sleep(self, dt: float) -> None:
+        with self._lock:
+            self.t += dt
+
+
+@pytest.fixture
+def clock() -> FakeClock:
+    return FakeClock()
+
+
+@pytest.fixture
+def server(clock):
+    sim = SimulatedGripper(SimulatedGripperConfig(obstacles={"B": 100.0}), clock=clock)
+    with SimulatedGripperServer(sim, host="127.0.0.1", port=0) as srv:
+        yield srv
+
+
+def connect(server, clock, layout="tcp") -> RobotiqGripper:
+    url = f"tcp://127.0.0.1:{server.port}?layout={layout}"
+    return RobotiqGripper.from_url(url, clock=clock, sleep=clock.sleep).connect()
+
+
+def test_activate_waits_for_gimc_3(server, clock):
+    with connect(server, clock) as g:
+        before = g.status()
+        assert not before.activated and before.activation == ActivationStatus.RESET
+        t0 = clock()
+        status = g.activate(timeout_s=5)
+    assert status.ready and status.activation == ActivationStatus.DONE
+    assert clock() - t0 >= server.gripper.config.activation_time_s
+
+
+@pytest.mark.parametrize("layout", ["tcp", "rtu"])
+def test_move_status_shows_motion_then_arrival(server, clock, layout):
+    with connect(server, clock, layout) as g:
+        g.activate(timeout_s=5)
+        g.move(200, speed=128, force=50)
+        positions, motions = [], []
+        for _ in range(5):
+            clock.sleep(0.05)
+            s = g.status()
+            positions.append(s.fingers["A"].position)
+            motions.append(s.motion)
+        assert positions == sorted(positions) and positions[-1] > positions[0] > 0
+        assert all(m == MotionStatus.MOVING for m in motions)
+        final = g.move(200, speed=128, force=50, wait=True, timeout_s=10)
+    assert final.fingers["A"].position == final.fingers["C"].position == 200
+    assert final.fingers["A"].object == ObjectStatus.AT_REQUEST
+    # Finger B met its obstacle at 100 while closing and stopped there.
+    assert final.fingers["B"].position == 100
+    assert final.fingers["B"].object == ObjectStatus.CONTACT_CLOSING
+    assert final.fingers["B"].current > final.fingers["A"].current
+    assert final.motion == MotionStatus.SOME_STOPPED
+
+
+def test_speed_sets_the_rate(server, clock):
+    with connect(server, clock) as g:
+        g.activate(timeout_s=5)
+        reached = {}
+        for speed in (0, 255):
+            g.open_fingers(wait=True)
+            g.move(250, speed=speed)
+            clock.sleep(0.2)
+            reached[speed] = g.status().fingers["A"].position
+    assert reached[255] > 2 * reached[0] > 0
+
+
+def test_individual_finger_keeps_the_others(server, clock):
+    with connect(server, clock) as g:
+        g.activate(timeout_s=5)
+        g.move(80, wait=True)
+        status = g.move(160, finger="A", wait=True)
+        assert status.fingers["A"].position == 160
+        assert status.fingers["C"].position == 80  # kept its last request
+        assert g.last_command.individual_fingers
+        status = g.move(40, wait=True)  # back to all together
+        assert status.positions() == [40, 40, 40]
+        assert not g.last_command.individual_fingers
+
+
+def test_set_mode(server, clock):
+    with connect(server, clock) as g:
+        g.activate(timeout_s=5)
+        status = g.set_mode("pinch")
+    assert status.mode == GraspMode.PINCH and status.activation == ActivationStatus.DONE
+
+
+def test_errors_say_what_went_wrong(server, clock):
+    with connect(server, clock) as g:
+        with pytest.raises(GripperError, match="before activation"):
+            g.move(100)
+        with pytest.raises(ValueError, match="grasp mode 'claw'"):
+            g.activate(mode="claw")
+    server.gripper.config.activation_time_s = 60.0
+    with connect(server, clock) as g:
+        with pytest.raises(GripperTimeout, match=r"activation did not finish within 1.0 s.*gIMC"):
+            g.activate(timeout_s=1.0)
+
+
+def test_automatic_release_reports_the_fault_meaning(server, clock):
+    with connect(server, clock) as g:
+        g.activate(timeout_s=5)
+        g.move(150, wait=True)
+        g.write(GripperCommand(go=True, auto_release=True))
+        with pytest.raises(GripperFault, match=r"0x0F \(major\): automatic release completed") as e:
+            g.wait_for(lambda s: False, 5.0, "waiting")
+        assert e.value.code == 0x0F
+        assert g.activate(timeout_s=5).ready  # a reset clears it
+
+
+def test_delayed_action_during_activation_is_fault_0x05(clock):
+    sim = SimulatedGripper(clock=clock)
+    sim.write_command(encode_command(GripperCommand(activate=True)))
+    sim.write_command(
+        encode_command(GripperCommand(go=True, fingers={"A": FingerCommand(100, 255, 0)}))
+    )
+    assert sim.status().fault == 0x05
+    clock.sleep(sim.config.activation_time_s + 0.2)
+    status = sim.status()  # activation done, the delayed move runs
+    assert status.fault == 0 and 0 < status.fingers["A"].position <= 100
+
+
+def test_action_without_activation_is_fault_0x07(clock):
+    sim = SimulatedGripper(clock=clock)
+    sim.write_command(encode_command(GripperCommand(activate=False, go=True)))
+    assert sim.status().fault == 0x07
+
+
+def test_cannot_connect_names_the_address():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    g = RobotiqGripper.tcp("127.0.0.1", port, timeout_s=0.2)
+    with pytest.raises(
+        GripperError, match=f"cannot connect to the gripper at tcp://127.0.0.1:{port}"
+    ):
+        g.connect()
+
+
+@pytest.mark.parametrize(
+    ("url", "match"),
+    [
+        ("http://x", "expected tcp://HOST"),
+        ("tcp://", "expected tcp://HOST"),
+        ("tcp://h:99999", "port"),
+        ("tcp://h?unit=x", "unit='x' is not an integer"),
+        ("rtu://", "expected rtu:///dev/ttyUSB0"),
+    ],
+)
+def test_bad_urls(url, match):
+    with pytest.raises(ValueError, match=match):
+        RobotiqGripper.from_url(url)
+
+
+def test_url_defaults():
+    tcp = RobotiqGripper.from_url("tcp://192.168.1.11")
+    assert (tcp.address, tcp.layout.name, tcp.device_id) == ("tcp://192.168.1.11:502", "tcp", 0)
+    rtu = RobotiqGripper.from_url("rtu:///dev/ttyUSB0")
+    assert (rtu.layout.command_address, rtu.layout.status_address, rtu.device_id) == (
+        0x03E8,
+        0x07D0,
+        9,
+    )
+    assert not rtu.layout.status_input_registers
+
+
+def test_parse_obstacles():
+    assert parse_obstacles(["A=120", "C=90.5"]) == {"A": 120.0, "C": 90.5}
+    with pytest.raises(ValueError, match="FINGER=POSITION"):
+        parse_obstacles(["Q=1"])
+    with pytest.raises(ValueError, match="0..255"):
+        SimulatedGripperConfig(obstacles={"A": 300})

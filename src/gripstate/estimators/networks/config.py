@@ -1,0 +1,122 @@
+"""The architecture of a learned estimator, as a typed config stored in every run folder.
+
+A :class:`NetworkConfig` says how the hand's signals are laid out for the network, which
+input features it reads and what it predicts:
+
+* ``layout="finger"``: one network shared by all fingers (the paper's *equal finger*); each
+  finger is its own sequence ``(T, D)`` -> ``(T, J)``.
+* ``layout="hand"``: one sequence per grasp with every finger's features side by side (the
+  paper's *entire hand*): ``(T, F * D)`` -> ``(T, F * J)``.
+
+Features per finger (``D`` is the sum of their widths, S sensors and J joints per finger):
+``g`` motor position (1), ``c`` contact readings (S), ``dg`` change of g since the previous
+sample (1), ``cmax`` running maximum of each contact since the grasp started (S), ``openloop``
+and ``analytical`` the estimates of those estimators (J each). ``residual`` makes the network
+predict the correction to one of those estimates instead of the angles themselves.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+__all__ = ["NetworkConfig", "FEATURES", "BASE_FEATURES", "CELLS", "LAYOUTS"]
+
+FEATURES = ("g", "c", "dg", "cmax", "openloop", "analytical")
+BASE_FEATURES = ("openloop", "analytical")  # features that are another estimator's output
+CELLS = ("lstm", "gru")
+LAYOUTS = ("finger", "hand")
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    """Architecture of a recurrent estimator (validated on creation).
+
+    Attributes:
+        layout: ``"finger"`` (fingers pooled, one shared network) or ``"hand"`` (all fingers
+            in one input vector).
+        cell: ``"lstm"`` or ``"gru"``.
+        hidden: units per recurrent layer.
+        layers: recurrent layers.
+        head: sizes of the Linear+ReLU layers between the recurrent part and the output.
+        features: input features per finger, see the module docstring.
+        residual: None, or a base feature (``"openloop"``/``"analytical"``) the network
+            corrects: q = base + network output.
+        uncertainty: also predict a log-variance per joint (trained with a Gaussian NLL).
+        dropout: dropout between recurrent layers (only with ``layers > 1``).
+        analytical_threshold: contact threshold of the analytical estimate feature.
+    """
+
+    layout: str = "hand"
+    cell: str = "lstm"
+    hidden: int = 37
+    layers: int = 1
+    head: tuple[int, ...] = (184,)
+    features: tuple[str, ...] = ("g", "c")
+    residual: str | None = None
+    uncertainty: bool = False
+    dropout: float = 0.0
+    analytical_threshold: float = 0.7
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "head", tuple(int(h) for h in self.head))
+        object.__setattr__(self, "features", tuple(str(f) for f in self.features))
+        if self.layout not in LAYOUTS:
+            raise ValueError(f"network.layout: expected one of {LAYOUTS}, got {self.layout!r}")
+        if self.cell not in CELLS:
+            raise ValueError(f"network.cell: expected one of {CELLS}, got {self.cell!r}")
+        if not (isinstance(self.hidden, int) and self.hidden >= 1):
+            raise ValueError(f"network.hidden: expected a positive integer, got {self.hidden!r}")
+        if not (isinstance(self.layers, int) and self.layers >= 1):
+            raise ValueError(f"network.layers: expected a positive integer, got {self.layers!r}")
+        if any(h < 1 for h in self.head):
+            raise ValueError(f"network.head: layer sizes must be positive, got {self.head}")
+        if not self.features:
+            raise ValueError("network.features: expected at least one feature")
+        bad = [f for f in self.features if f not in FEATURES]
+        if bad or len(set(self.features)) != len(self.features):
+            raise ValueError(
+                f"network.features: expected distinct names from {FEATURES}, got "
+                f"{list(self.features)}"
+            )
+        if self.residual is not None and self.residual not in BASE_FEATURES:
+            raise ValueError(
+                f"network.residual: expected None or one of {BASE_FEATURES}, got {self.residual!r}"
+            )
+        if not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"network.dropout: expected a value in [0, 1), got {self.dropout}")
+        if not 0.0 <= self.analytical_threshold <= 1.0:
+            raise ValueError(
+                "network.analytical_threshold: expected a value in [0, 1], got "
+                f"{self.analytical_threshold}"
+            )
+
+    @property
+    def base_estimates(self) -> tuple[str, ...]:
+        """The other estimators whose output this network needs (features or residual)."""
+        need = [f for f in self.features if f in BASE_FEATURES]
+        if self.residual is not None and self.residual not in need:
+            need.append(self.residual)
+        return tuple(need)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["head"] = list(self.head)
+        d["features"] = list(self.features)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], source: str = "network config") -> NetworkConfig:
+        """Parse :meth:`to_dict` output; unknown or ill-typed fields name ``source``."""
+        if not isinstance(d, dict):
+            raise ValueError(f"{source}: expected a JSON object")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"{source}: unknown field(s) {unknown}; expected {sorted(known)}")
+        try:
+            return cls(**d)
+        except TypeError as e:
+            raise ValueError(f"{source}: {e}") from None
+        except ValueError as e:
+            raise ValueError(f"{source}: {e}") from None

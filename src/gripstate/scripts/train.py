@@ -1,0 +1,194 @@
+"""``gripstate train``, ``gripstate predict`` and ``gripstate tune``: the learned estimators."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+from gripstate.scripts._common import console, user_errors
+
+MODEL_HELP = (
+    "Preset: equal-finger, entire-hand (the seed paper's networks), equal-finger-gru, "
+    "entire-hand-gru, gripstate (gripstate's own, see docs/networks.md)."
+)
+
+
+def _train_split(dataset, test_fraction: float, split_seed: int, by_object: bool):
+    from gripstate.dataset import split_grasps
+
+    ids = dataset.grasp_ids
+    if test_fraction <= 0:
+        return ids, []
+    objects = [dataset.grasp_objects()[g] for g in ids]
+    return split_grasps(ids, objects, test_fraction, split_seed, by_object)
+
+
+def train(
+    dataset: Path = typer.Argument(..., help="Dataset folder, .parquet or .csv file."),
+    model: str = typer.Option("entire-hand", "--model", "-m", help=MODEL_HELP),
+    out: Path = typer.Option(..., "--out", "-o", help="Run folder to write."),
+    config: Path = typer.Option(
+        None,
+        "--config",
+        help="JSON RunConfig (or a run folder / tune best.json) instead of a preset.",
+    ),
+    epochs: int = typer.Option(None, "--epochs", help="Override the number of epochs."),
+    seed: int = typer.Option(None, "--seed", help="Override the training seed."),
+    device: str = typer.Option(None, "--device", help="auto (GPU when present), cpu or cuda."),
+    threads: int = typer.Option(None, "--threads", help="torch CPU threads (default: torch's)."),
+    test_fraction: float = typer.Option(
+        0.2, "--test-fraction", help="Grasps held out for testing (not trained on); 0 = none."
+    ),
+    split_seed: int = typer.Option(0, "--split-seed", help="Seed of the train/test split."),
+    by_object: bool = typer.Option(False, "--by-object", help="Test on unseen objects."),
+    resume: bool = typer.Option(False, "--resume", help="Continue an interrupted run in --out."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Delete an existing run in --out."),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+) -> None:
+    """Train a network on the training grasps of DATASET and write a run folder."""
+    from gripstate.dataset import load_dataset
+    from gripstate.training import load_config, preset
+    from gripstate.training import train as run_training
+
+    with user_errors():
+        cfg = load_config(config) if config is not None else preset(model)
+        overrides = {
+            k: v
+            for k, v in {"seed": seed, "device": device, "threads": threads}.items()
+            if v is not None
+        }
+        cfg = cfg.replace(epochs=epochs, **overrides)
+        ds = load_dataset(dataset)
+        train_ids, test_ids = _train_split(ds, test_fraction, split_seed, by_object)
+        console.print(
+            f"training [bold]{cfg.name}[/] on {len(train_ids)} grasps "
+            f"({len(test_ids)} held out for testing), {cfg.train.epochs} epochs"
+        )
+        run = run_training(
+            ds,
+            cfg,
+            out,
+            train_grasps=train_ids,
+            test_grasps=test_ids,
+            progress=not quiet,
+            resume=resume,
+            overwrite=overwrite,
+        )
+    metrics = json.loads((run / "metrics.json").read_text())
+    console.print(
+        f"[green]{run}[/]: best validation MAE {metrics['best_val_mae_rad']:.4f} rad at epoch "
+        f"{metrics['best_epoch']}, {metrics['seconds']:.1f} s"
+    )
+
+
+def predict(
+    run_dir: Path = typer.Argument(..., help="Run folder written by gripstate train."),
+    dataset: Path = typer.Argument(..., help="Dataset folder, .parquet or .csv file."),
+    out: Path = typer.Option(..., "--out", "-o", help="Where to write the predictions."),
+    grasps: str = typer.Option(
+        "all", "--grasps", help="all, or test / train: the run's split from split.json."
+    ),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --out."),
+) -> None:
+    """Predict joint angles for DATASET; writes a dataset whose q columns are predictions."""
+    from gripstate.dataset import DatasetMetadata, load_dataset, write_dataset
+    from gripstate.estimators.base import predictions_frame
+    from gripstate.estimators.networks import load_run
+    from gripstate.provenance import versions
+
+    with user_errors():
+        ds = load_dataset(dataset)
+        est = load_run(run_dir, hand=ds.hand)
+        if grasps != "all":
+            split = json.loads((run_dir / "split.json").read_text())
+            if grasps not in ("test", "train"):
+                raise ValueError(f"--grasps: expected all, test or train, got {grasps!r}")
+            ids = split[grasps]
+            if not ids:
+                raise ValueError(f"{run_dir / 'split.json'}: the run has no {grasps} grasps")
+            ds = ds.subset(ids)
+        batch = ds.batch()
+        frame = predictions_frame(ds, batch, est.predict(batch))
+        meta = DatasetMetadata(
+            hand=ds.hand,
+            sensor_rate_hz=ds.metadata.sensor_rate_hz,
+            ground_truth_rate_hz=ds.metadata.ground_truth_rate_hz,
+            units=ds.metadata.units,
+            provenance={
+                "generator": "gripstate predict",
+                "estimator": est.describe(),
+                "dataset": str(dataset),
+                "grasps": grasps,
+                "versions": versions(),
+            },
+        )
+        write_dataset(frame, out, meta, overwrite=overwrite)
+    console.print(f"[green]{out}[/]: predictions of {est.name} for {len(batch)} grasps")
+
+
+def tune(
+    dataset: Path = typer.Argument(..., help="Dataset folder, .parquet or .csv file."),
+    out: Path = typer.Option(..., "--out", "-o", help="Tune folder (study.db, best.json)."),
+    model: str = typer.Option("entire-hand", "--model", "-m", help="Preset to start from."),
+    trials: int = typer.Option(20, "--trials", help="Trials run by this worker."),
+    epochs: int = typer.Option(200, "--epochs", help="Epochs per trial."),
+    storage: str = typer.Option(
+        None,
+        "--storage",
+        help="Optuna storage URL, e.g. postgresql://user@host:5432/db "
+        "(shared by workers on several machines); default sqlite in --out.",
+    ),
+    study: str = typer.Option("gripstate", "--study", help="Study name (shared by workers)."),
+    layers: str = typer.Option("1,3", "--layers", help="min,max recurrent layers."),
+    hidden: str = typer.Option("16,256", "--hidden", help="min,max units per layer."),
+    lr: str = typer.Option("1e-4,1e-2", "--lr", help="min,max learning rate."),
+    weight_decay: str = typer.Option("1e-7,1e-3", "--weight-decay", help="min,max weight decay."),
+    seed: int = typer.Option(None, "--seed", help="Sampler seed (default: one per worker)."),
+    test_fraction: float = typer.Option(0.2, "--test-fraction", help="Grasps never tuned on."),
+    split_seed: int = typer.Option(0, "--split-seed", help="Seed of the train/test split."),
+    quiet: bool = typer.Option(False, "--quiet", help="No per-trial log."),
+) -> None:
+    """Search layers, units, learning rate and weight decay with Optuna (pruning bad trials)."""
+    from gripstate.dataset import load_dataset
+    from gripstate.training.tune import TuneConfig
+    from gripstate.training.tune import tune as run_tune
+
+    def pair(text: str, cast, name: str):
+        try:
+            lo, hi = (cast(v) for v in text.split(","))
+        except ValueError:
+            raise ValueError(f"--{name}: expected min,max, got {text!r}") from None
+        return (lo, hi)
+
+    with user_errors():
+        tc = TuneConfig(
+            model=model,
+            trials=trials,
+            epochs=epochs,
+            storage=storage,
+            study=study,
+            seed=seed,
+            layers=pair(layers, int, "layers"),
+            hidden=pair(hidden, int, "hidden"),
+            lr=pair(lr, float, "lr"),
+            weight_decay=pair(weight_decay, float, "weight-decay"),
+            prune_warmup_epochs=max(1, epochs // 5),
+        )
+        ds = load_dataset(dataset)
+        train_ids, _ = _train_split(ds, test_fraction, split_seed, False)
+        result = run_tune(ds, tc, out, train_grasps=train_ids, progress=not quiet)
+    if "value" in result:
+        console.print(
+            f"[green]{out}[/]: best of {result['trials']} trials: validation MAE "
+            f"{result['value']:.4f} rad with {result['params']} (config in {out / 'best.json'})"
+        )
+    else:
+        console.print(f"[yellow]{out}[/]: no trial completed yet ({result['trials']} in the study)")
+
+
+def register(app: typer.Typer) -> None:
+    app.command()(train)
+    app.command()(predict)
+    app.command()(tune)

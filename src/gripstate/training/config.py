@@ -1,0 +1,239 @@
+"""Training configs and the named presets (the seed paper's two networks and gripstate's own).
+
+A :class:`RunConfig` is what ``gripstate train --model NAME`` resolves to and what a run
+folder stores in ``config.json``: a name, a :class:`NetworkConfig` (architecture) and a
+:class:`TrainConfig` (optimiser, epochs, validation, augmentation, speed knobs).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from gripstate.estimators.networks.config import NetworkConfig
+
+__all__ = ["TrainConfig", "RunConfig", "PRESETS", "preset", "load_config"]
+
+LOSSES = ("mse", "l1", "huber")
+DEVICES = ("auto", "cpu", "cuda")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """How to train (validated on creation).
+
+    Attributes:
+        epochs: passes over the training sequences.
+        lr: Adam learning rate.
+        weight_decay: Adam weight decay (L2, as ``torch.optim.Adam``).
+        loss: ``"mse"``, ``"l1"`` or ``"huber"`` on the normalised targets (a network with
+            ``uncertainty`` uses the Gaussian negative log-likelihood instead).
+        batch_size: sequences per optimiser step; 0 = all of them (full batch, one step per
+            epoch, the fast path on a CPU).
+        buckets: full batch only: the sequences are sorted by length and cut into this many
+            groups, each padded only to its own longest sequence; the gradient is still the
+            exact full-batch gradient. 0 = choose automatically.
+        val_fraction: share of the training grasps held out for validation (whole grasps);
+            the best checkpoint by validation error is kept. 0 = no validation.
+        eval_every: epochs between validations.
+        checkpoint_every: epochs between resumable checkpoints.
+        lr_final_fraction: cosine decay of the learning rate to this fraction of ``lr`` at the
+            last epoch; 1.0 = constant (the paper).
+        grad_clip: clip the gradient norm (0 = off).
+        contact_noise: std of Gaussian noise added to contact inputs during training.
+        sensor_dropout: probability that a contact sensor of a training sequence reads 0 for
+            the whole sequence (a dead sensor), per epoch.
+        seed: seeds weights, validation split and augmentation.
+        device: ``"auto"`` (a GPU when present), ``"cpu"`` or ``"cuda"``.
+        threads: torch CPU threads (0 = leave torch's default).
+    """
+
+    epochs: int = 1000
+    lr: float = 1e-3
+    weight_decay: float = 0.0
+    loss: str = "mse"
+    batch_size: int = 0
+    buckets: int = 0
+    val_fraction: float = 0.15
+    eval_every: int = 10
+    checkpoint_every: int = 50
+    lr_final_fraction: float = 1.0
+    grad_clip: float = 0.0
+    contact_noise: float = 0.0
+    sensor_dropout: float = 0.0
+    seed: int = 0
+    device: str = "auto"
+    threads: int = 0
+
+    def __post_init__(self) -> None:
+        def positive_int(name: str, allow_zero: bool = False) -> None:
+            v = getattr(self, name)
+            ok = (
+                isinstance(v, int)
+                and not isinstance(v, bool)
+                and (v >= 0 if allow_zero else v >= 1)
+            )
+            if not ok:
+                what = "a non-negative" if allow_zero else "a positive"
+                raise ValueError(f"train.{name}: expected {what} integer, got {v!r}")
+
+        positive_int("epochs")
+        positive_int("eval_every")
+        positive_int("checkpoint_every")
+        for name in ("batch_size", "buckets", "threads", "seed"):
+            positive_int(name, allow_zero=True)
+        if not self.lr > 0:
+            raise ValueError(f"train.lr: expected a positive learning rate, got {self.lr}")
+        for name in ("weight_decay", "grad_clip", "contact_noise"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"train.{name}: expected >= 0, got {getattr(self, name)}")
+        if self.loss not in LOSSES:
+            raise ValueError(f"train.loss: expected one of {LOSSES}, got {self.loss!r}")
+        if not 0.0 <= self.val_fraction < 1.0:
+            raise ValueError(f"train.val_fraction: expected [0, 1), got {self.val_fraction}")
+        if not 0.0 <= self.sensor_dropout < 1.0:
+            raise ValueError(f"train.sensor_dropout: expected [0, 1), got {self.sensor_dropout}")
+        if not 0.0 < self.lr_final_fraction <= 1.0:
+            raise ValueError(
+                f"train.lr_final_fraction: expected (0, 1], got {self.lr_final_fraction}"
+            )
+        if self.device not in DEVICES:
+            raise ValueError(f"train.device: expected one of {DEVICES}, got {self.device!r}")
+
+
+def _from_dict(cls: type, d: Any, source: str) -> Any:
+    if not isinstance(d, dict):
+        raise ValueError(f"{source}: expected a JSON object")
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(d) - known)
+    if unknown:
+        raise ValueError(f"{source}: unknown field(s) {unknown}; expected some of {sorted(known)}")
+    try:
+        return cls(**d)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{source}: {e}") from None
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything that defines a training run: a name, the network and the training."""
+
+    name: str
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+    def __post_init__(self) -> None:
+        if not self.name or not all(ch.isalnum() or ch in "-_." for ch in self.name):
+            raise ValueError(f"run name {self.name!r}: use letters, digits, '-', '_' or '.'")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "network": self.network.to_dict(), "train": asdict(self.train)}
+
+    @classmethod
+    def from_dict(cls, d: Any, source: str = "run config") -> RunConfig:
+        if not isinstance(d, dict):
+            raise ValueError(f"{source}: expected a JSON object")
+        unknown = sorted(set(d) - {"name", "network", "train"})
+        if unknown:
+            raise ValueError(f"{source}: unknown field(s) {unknown}")
+        return cls(
+            name=str(d.get("name", "custom")),
+            network=NetworkConfig.from_dict(d.get("network", {}), f"{source}: field 'network'"),
+            train=_from_dict(TrainConfig, d.get("train", {}), f"{source}: field 'train'"),
+        )
+
+    def replace(self, epochs: int | None = None, **train: Any) -> RunConfig:
+        """A copy with training fields replaced (``epochs`` and any :class:`TrainConfig`
+        field)."""
+        if epochs is not None:
+            train["epochs"] = epochs
+        return dataclasses.replace(self, train=dataclasses.replace(self.train, **train))
+
+
+def _paper(layout: str, cell: str) -> RunConfig:
+    # Seed paper, section IV-B: equal finger = one LSTM layer of 148 units, Adam lr 0.002,
+    # weight decay 1e-5; entire hand = LSTM 37 units, Linear 184 + ReLU, lr 0.0009, wd 2e-5;
+    # 1000 epochs each. Inputs: motor position and contact readings.
+    if layout == "finger":
+        net = NetworkConfig(layout="finger", cell=cell, hidden=148, head=())
+        tr = TrainConfig(epochs=1000, lr=0.002, weight_decay=1e-5)
+        name = "equal-finger"
+    else:
+        net = NetworkConfig(layout="hand", cell=cell, hidden=37, head=(184,))
+        tr = TrainConfig(epochs=1000, lr=0.0009, weight_decay=2e-5)
+        name = "entire-hand"
+    return RunConfig(name=name if cell == "lstm" else f"{name}-gru", network=net, train=tr)
+
+
+def _gripstate() -> RunConfig:
+    # gripstate's own design (docs/networks.md): the entire-hand layout, fed with the
+    # analytical estimate, motor velocity and contact history, predicting the correction to
+    # the analytical estimate with an uncertainty per joint, trained with dead-sensor and
+    # contact-noise augmentation and a cosine learning-rate decay.
+    net = NetworkConfig(
+        layout="hand",
+        cell="lstm",
+        hidden=96,
+        layers=1,
+        head=(128,),
+        features=("g", "c", "dg", "cmax", "analytical"),
+        residual="analytical",
+        uncertainty=False,
+    )
+    tr = TrainConfig(
+        epochs=1000,
+        lr=0.003,
+        weight_decay=1e-5,
+        loss="mse",
+        lr_final_fraction=0.05,
+        grad_clip=1.0,
+        contact_noise=0.0,
+        sensor_dropout=0.0,
+    )
+    return RunConfig(name="gripstate", network=net, train=tr)
+
+
+PRESETS: dict[str, RunConfig] = {
+    "equal-finger": _paper("finger", "lstm"),
+    "entire-hand": _paper("hand", "lstm"),
+    "equal-finger-gru": _paper("finger", "gru"),
+    "entire-hand-gru": _paper("hand", "gru"),
+    "gripstate": _gripstate(),
+}
+PAPER_MODELS = ("equal-finger", "entire-hand")
+
+
+def preset(name: str, epochs: int | None = None, **train: Any) -> RunConfig:
+    """The named preset, optionally with fewer epochs or other training fields.
+
+    >>> preset("entire-hand", epochs=200).train.epochs
+    200
+    """
+    if name not in PRESETS:
+        raise ValueError(f"unknown model {name!r}; expected one of {sorted(PRESETS)}")
+    return PRESETS[name].replace(epochs=epochs, **train)
+
+
+def load_config(path: str | Path) -> RunConfig:
+    """A :class:`RunConfig` from a JSON file (``{"name", "network", "train"}``, or a run
+    folder's ``config.json``, or a tune folder's ``best.json``)."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "config.json"
+    try:
+        d = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ValueError(f"{path}: no such config file") from None
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path}: not valid JSON ({e.msg} at line {e.lineno})") from None
+    if isinstance(d, dict) and "config" in d and "network" not in d:
+        d = d["config"]  # best.json of a tune folder
+    if isinstance(d, dict) and d.get("format") == "gripstate-run":  # a run's config.json
+        resolved = (d.get("training") or {}).get("config")
+        if not isinstance(resolved, dict):
+            raise ValueError(f"{path}: field 'training.config' missing; not a trained run?")
+        d = resolved
+    return RunConfig.from_dict(d, source=str(path))

@@ -1,0 +1,377 @@
+"""``train(dataset, config, out_dir)``: from a dataset to a run folder, resumable.
+
+The run folder (see :mod:`gripstate.estimators.networks.run`) is written at every checkpoint
+with the best weights so far, so an interrupted run is already usable, and ``resume=True``
+continues it exactly where it stopped (same weights as an uninterrupted run, tested).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import torch
+
+from gripstate.dataset.io import Dataset
+from gripstate.dataset.sequences import split_grasps
+from gripstate.estimators.networks.estimator import NetworkEstimator, input_names, network_arrays
+from gripstate.estimators.networks.model import Normalisation
+from gripstate.estimators.networks.run import (
+    CONFIG_FILE,
+    RunError,
+    save_run,
+    save_tensors,
+    write_json,
+)
+from gripstate.training.config import RunConfig
+from gripstate.training.loop import (
+    FitState,
+    SplitTensors,
+    fit,
+    load_optimizer,
+    make_augment,
+    optimizer_tensors,
+)
+
+__all__ = ["train", "resolve_device", "dataset_fingerprint", "prepare"]
+
+CHECKPOINT_DIR = "checkpoint"
+STATE_FILE = "state.json"
+LAST_FILE = "last.safetensors"
+BEST_FILE = "best.safetensors"
+SPLIT_FILE = "split.json"
+HISTORY_FILE = "history.json"
+METRICS_FILE = "metrics.json"
+PLOT_FILE = "loss.png"
+
+
+def resolve_device(name: str) -> torch.device:
+    """``"auto"`` -> CUDA when present, else CPU."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ValueError("train.device is 'cuda' but no CUDA device is available")
+    return torch.device(name)
+
+
+def dataset_fingerprint(dataset: Dataset) -> str:
+    """A short hash of the dataset's rows (detects training on other data when resuming)."""
+    cols = ["grasp", "t", *dataset.hand.g_columns, *dataset.hand.c_columns]
+    cols += [c for c in dataset.hand.q_columns if c in dataset.frame]
+    h = pd.util.hash_pandas_object(dataset.frame[cols], index=False).to_numpy()
+    return hashlib.sha256(h.tobytes()).hexdigest()[:16]
+
+
+def prepare(
+    dataset: Dataset,
+    config: RunConfig,
+    train_grasps: list[str],
+    device: torch.device,
+) -> tuple[NetworkEstimator, SplitTensors, SplitTensors | None, dict[str, list[str]]]:
+    """Split off validation grasps, fit the normalisation, build tensors and a fresh model.
+
+    Returns (estimator, fit tensors, validation tensors or None, split ids).
+    """
+    cfg, hand = config.train, dataset.hand
+    fit_ids, val_ids = list(train_grasps), []
+    if cfg.val_fraction > 0 and len(train_grasps) >= 4:
+        fit_ids, val_ids = split_grasps(
+            list(train_grasps), test_fraction=cfg.val_fraction, seed=cfg.seed
+        )
+    x, y, valid, _ = network_arrays(dataset.batch(fit_ids), config.network, hand)
+    norm = Normalisation.fit(x, valid, y, input_names(config.network, hand))
+    est = NetworkEstimator.build(config.network, hand, norm, seed=cfg.seed)
+    est.name = config.name
+    fit_t = SplitTensors.build(
+        norm.x(x), (y - norm.y_mean) / norm.y_std, norm.y_std, device, cfg.buckets
+    )
+    if fit_t.x.shape[0] == 0:
+        raise ValueError("no ground truth in the training grasps: nothing to learn from")
+    val_t = None
+    if val_ids:
+        xv, yv, _, _ = network_arrays(dataset.batch(val_ids), config.network, hand)
+        val_t = SplitTensors.build(
+            norm.x(xv), (yv - norm.y_mean) / norm.y_std, norm.y_std, device, cfg.buckets
+        )
+        if val_t.x.shape[0] == 0:
+            val_t = None
+    return est, fit_t, val_t, {"fit": fit_ids, "validation": val_ids}
+
+
+def _check_out_dir(out: Path, resume: bool, overwrite: bool) -> None:
+    if not out.exists() or not any(out.iterdir()):
+        return
+    is_run = (out / CONFIG_FILE).is_file() or (out / CHECKPOINT_DIR / STATE_FILE).is_file()
+    if overwrite:
+        if not is_run:
+            raise ValueError(f"{out}: exists and is not a run folder; refusing to overwrite it")
+        shutil.rmtree(out)
+        return
+    if not resume:
+        raise ValueError(
+            f"{out}: already exists (pass --resume to continue, --overwrite to restart)"
+        )
+
+
+def train(
+    dataset: Dataset,
+    config: RunConfig,
+    out_dir: str | Path,
+    train_grasps: list[str] | None = None,
+    test_grasps: list[str] | None = None,
+    progress: bool = True,
+    resume: bool = False,
+    overwrite: bool = False,
+    on_eval: Callable[[FitState], None] | None = None,
+    on_epoch: Callable[[int, float], None] | None = None,
+) -> Path:
+    """Train a network and write its run folder.
+
+    Args:
+        dataset: the data (ground truth where ``q`` is finite).
+        config: a preset (:func:`gripstate.training.preset`) or a custom :class:`RunConfig`.
+        out_dir: the run folder to write.
+        train_grasps: grasps to learn from (default: all); a share ``val_fraction`` of them
+            is held out for validation and checkpoint selection.
+        test_grasps: recorded in ``split.json`` only (the grasps kept for evaluation).
+        progress: show a progress bar with the loss.
+        resume: continue an interrupted run in ``out_dir`` (same config and data required).
+        overwrite: delete an existing run in ``out_dir`` first.
+        on_eval: called after each validation with the :class:`FitState` (may raise).
+        on_epoch: called after each epoch with (epoch, training loss).
+    Returns:
+        the run folder.
+    """
+    out = Path(out_dir)
+    cfg = config.train
+    _check_out_dir(out, resume, overwrite)
+    ids = list(train_grasps) if train_grasps is not None else dataset.grasp_ids
+    unknown = sorted(set(ids) - set(dataset.grasp_ids))
+    if unknown:
+        raise ValueError(f"{dataset.source}: unknown training grasp ids {unknown[:5]}")
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    device = resolve_device(cfg.device)
+    torch.manual_seed(cfg.seed)
+    est, fit_t, val_t, split = prepare(dataset, config, ids, device)
+    model = est.model.to(device)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    gen = torch.Generator(device="cpu").manual_seed(cfg.seed)
+    augment = make_augment(est.norm.x_names, est.norm.x_mean, est.norm.x_std, cfg, device)
+    fingerprint = dataset_fingerprint(dataset)
+    resolved = {
+        "config": config.to_dict(),
+        "dataset": {"source": str(dataset.source), "fingerprint": fingerprint},
+        "device": str(device),
+        "threads": torch.get_num_threads(),
+    }
+    split_info = {
+        "dataset": str(dataset.source),
+        "fingerprint": fingerprint,
+        "train": ids,
+        "fit": split["fit"],
+        "validation": split["validation"],
+        "test": list(test_grasps or []),
+        "val_fraction": cfg.val_fraction,
+        "seed": cfg.seed,
+    }
+
+    state = FitState()
+    state_path = out / CHECKPOINT_DIR / STATE_FILE
+    if resume and state_path.is_file():
+        state = _load_checkpoint(out, model, opt, gen, resolved)
+        if state.epoch >= cfg.epochs:
+            return out
+    out.mkdir(parents=True, exist_ok=True)
+
+    def checkpoint(s: FitState) -> None:
+        _save_checkpoint(out, model, opt, gen, s, resolved)
+        _write_run(out, est, model, s, resolved, split_info, device)
+
+    bar = _Progress(cfg.epochs, state.epoch, config.name) if progress else None
+    try:
+        fit(
+            model,
+            opt,
+            fit_t,
+            val_t,
+            cfg,
+            state,
+            augment,
+            gen,
+            on_epoch=lambda e, loss: (
+                bar.update(e, loss, state) if bar else None,
+                on_epoch(e, loss) if on_epoch else None,
+            ),
+            on_eval=on_eval,
+            on_checkpoint=checkpoint,
+        )
+    finally:
+        if bar:
+            bar.close()
+    return out
+
+
+def _write_run(out: Path, est, model, s: FitState, resolved, split_info, device) -> None:
+    weights = s.best_weights if s.best_weights is not None else model.state_dict()
+    est_cpu = est
+    training = {
+        **resolved,
+        "epochs_done": s.epoch,
+        "best_epoch": s.best_epoch,
+        "best_val_mae_rad": s.best_mae_rad if np.isfinite(s.best_mae_rad) else None,
+        "seconds": round(s.seconds, 3),
+        "finished": s.epoch >= resolved_epochs(resolved),
+    }
+    save_run(out, est_cpu, training=training, weights={k: v.cpu() for k, v in weights.items()})
+    write_json(out / SPLIT_FILE, split_info)
+    write_json(out / HISTORY_FILE, s.history)
+    write_json(
+        out / METRICS_FILE,
+        {k: training[k] for k in ("epochs_done", "best_epoch", "best_val_mae_rad", "seconds")},
+    )
+    _plot(out / PLOT_FILE, s.history, resolved["config"]["name"])
+
+
+def resolved_epochs(resolved: dict) -> int:
+    return int(resolved["config"]["train"]["epochs"])
+
+
+def _save_checkpoint(out: Path, model, opt, gen, s: FitState, resolved) -> None:
+    tensors, rest = optimizer_tensors(opt)
+    tensors = {**{f"model.{k}": v for k, v in model.state_dict().items()}, **tensors}
+    tensors["rng.torch"] = torch.get_rng_state()
+    tensors["rng.gen"] = gen.get_state()
+    save_tensors(out / CHECKPOINT_DIR / LAST_FILE, tensors, {"format": "gripstate-checkpoint"})
+    if s.best_weights is not None:
+        save_tensors(
+            out / CHECKPOINT_DIR / BEST_FILE, s.best_weights, {"format": "gripstate-checkpoint"}
+        )
+    write_json(
+        out / CHECKPOINT_DIR / STATE_FILE,
+        {
+            "resolved": resolved,
+            "epoch": s.epoch,
+            "history": s.history,
+            "best_mae_rad": s.best_mae_rad if np.isfinite(s.best_mae_rad) else None,
+            "best_epoch": s.best_epoch,
+            "seconds": s.seconds,
+            "optimizer": rest,
+        },
+    )
+
+
+def _load_checkpoint(out: Path, model, opt, gen, resolved) -> FitState:
+    from safetensors.torch import load_file
+
+    path = out / CHECKPOINT_DIR / STATE_FILE
+    try:
+        st = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as e:
+        raise RunError(f"{path}: not valid JSON ({e.msg}); cannot resume") from None
+    old = st.get("resolved", {})
+    for key, what in (("config", "config"), ("dataset", "dataset")):
+        if json.dumps(old.get(key), sort_keys=True) != json.dumps(resolved[key], sort_keys=True):
+            raise RunError(
+                f"{out}: cannot resume, the {what} differs from the interrupted run's "
+                f"(see {path}); use --overwrite to start again"
+            )
+    try:
+        tensors = load_file(str(out / CHECKPOINT_DIR / LAST_FILE))
+    except Exception as e:  # noqa: BLE001 - any unreadable file is the same user error
+        raise RunError(f"{out / CHECKPOINT_DIR / LAST_FILE}: unreadable checkpoint ({e})") from None
+    dev = next(model.parameters()).device
+    model.load_state_dict({k[6:]: v.to(dev) for k, v in tensors.items() if k.startswith("model.")})
+    load_optimizer(
+        opt, {k: v.to(dev) for k, v in tensors.items() if k.startswith("opt.")}, st["optimizer"]
+    )
+    torch.set_rng_state(tensors["rng.torch"])
+    gen.set_state(tensors["rng.gen"])
+    s = FitState(
+        epoch=int(st["epoch"]),
+        history=st["history"],
+        best_epoch=int(st["best_epoch"]),
+        seconds=float(st["seconds"]),
+    )
+    s.best_mae_rad = float(st["best_mae_rad"]) if st["best_mae_rad"] is not None else np.inf
+    best = out / CHECKPOINT_DIR / BEST_FILE
+    if best.is_file():
+        s.best_weights = {k: v.to(dev) for k, v in load_file(str(best)).items()}
+    return s
+
+
+def _plot(path: Path, history: dict[str, list], title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.4))
+    ax[0].plot(history["epoch"], history["train_loss"], label="training", lw=1)
+    if history["eval_epoch"]:
+        ax[0].plot(history["eval_epoch"], history["val_loss"], label="validation", lw=1)
+        ax[1].plot(history["eval_epoch"], history["val_mae_rad"], color="C1", lw=1)
+    ax[0].set(xlabel="epoch", ylabel="loss (normalised)", yscale="log", title=title)
+    ax[1].set(xlabel="epoch", ylabel="validation MAE (rad)", yscale="log")
+    ax[0].legend()
+    for a in ax:
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(path)
+
+
+class _Progress:
+    """A rich progress bar with the loss and the validation error."""
+
+    def __init__(self, total: int, done: int, name: str) -> None:
+        from rich.progress import (
+            BarColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
+
+        from gripstate.scripts._common import console
+
+        self.p = Progress(
+            TextColumn("[bold]{task.description}"),
+            BarColumn(),
+            TextColumn("{task.completed}/{task.total}"),
+            TextColumn("{task.fields[info]}"),
+            TimeElapsedColumn(),
+            TimeRemainingColumn(),
+            console=console,
+            transient=False,
+        )
+        self.p.start()
+        self.task = self.p.add_task(name, total=total, completed=done, info="")
+        self._t = 0.0
+
+    def update(self, epoch: int, loss: float, s: FitState) -> None:
+        now = time.perf_counter()
+        if now - self._t < 0.1 and epoch % 50:
+            self.p.update(self.task, completed=epoch)
+            return
+        self._t = now
+        val = s.history["val_mae_rad"][-1] if s.history["val_mae_rad"] else float("nan")
+        info = f"loss {loss:.4g}  val MAE {val:.4f} rad  best {s.best_mae_rad:.4f}@{s.best_epoch}"
+        self.p.update(self.task, completed=epoch, info=info)
+
+    def close(self) -> None:
+        self.p.stop()
+
+
+def summary(run_dir: str | Path) -> dict[str, Any]:
+    """metrics.json of a run folder."""
+    return json.loads((Path(run_dir) / METRICS_FILE).read_text(encoding="utf-8"))

@@ -1,0 +1,166 @@
+"""Learning behaviour on tiny data: overfitting, masks, the exact bucketed full-batch gradient."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from gripstate.estimators.networks import NetworkConfig, NetworkEstimator
+from gripstate.estimators.networks.estimator import input_names, network_arrays
+from gripstate.estimators.networks.model import Normalisation, RecurrentNet
+from gripstate.training import preset, train
+from gripstate.training.loop import SplitTensors, choose_buckets, masked_loss
+from gripstate.training.train import prepare
+
+
+@pytest.mark.parametrize("model", ["entire-hand", "equal-finger", "gripstate"])
+def test_training_network_overfits_a_few_sequences(make_synthetic_dataset, model):
+    ds = make_synthetic_dataset(n_grasps=3, seed=1)
+    cfg = preset(model, epochs=250, lr=0.01, val_fraction=0.0, eval_every=50)
+    if model == "equal-finger":  # keep the test fast: the paper's 148 units are not needed
+        cfg = dataclasses.replace(cfg, network=dataclasses.replace(cfg.network, hidden=48))
+    est, fit_t, _, _ = prepare(ds, cfg, ds.grasp_ids, torch.device("cpu"))
+    # Error of the untrained network and of the best constant (the target mean), in rad.
+    batch = ds.batch()
+    q0 = est.predict(batch)
+    mask = batch.mask
+    before = np.abs(q0 - batch.q)[mask].mean()
+    constant = np.abs(batch.q - np.nanmean(batch.q, axis=(0, 1)))[mask].mean()
+
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        from gripstate.estimators.networks import load_run
+
+        run = train(ds, cfg, f"{tmp}/run", progress=False)
+        after = np.abs(load_run(run).predict(batch) - batch.q)[mask].mean()
+    assert after < 0.2 * before
+    assert after < 0.25 * constant
+    assert after < 0.03  # rad, on the sequences it was trained on
+
+
+def _tiny_net(layout: str = "hand") -> RecurrentNet:
+    torch.manual_seed(0)
+    cfg = NetworkConfig(layout=layout, hidden=8, head=(8,))
+    return RecurrentNet(cfg, n_in=5, n_out=3)
+
+
+def test_training_masked_loss_gives_no_gradient_where_ground_truth_is_missing():
+    torch.manual_seed(0)
+    pred = torch.randn(2, 7, 3, requires_grad=True)
+    y = torch.randn(2, 7, 3)
+    m = (torch.rand(2, 7, 3) > 0.4).float()
+    y_bad = torch.where(m > 0, y, torch.full_like(y, float("nan")))  # NaN where missing
+    for kind in ("mse", "l1", "huber"):
+        pred.grad = None
+        masked_loss(pred, None, y_bad, m, kind).backward()
+        g = pred.grad
+        assert torch.isfinite(g).all()
+        assert (g[m == 0] == 0).all()
+        assert (g[m > 0] != 0).any()
+    # Gaussian NLL path (uncertainty) too.
+    logvar = torch.zeros(2, 7, 3, requires_grad=True)
+    pred.grad = None
+    masked_loss(pred, logvar, y_bad, m, "mse").backward()
+    assert (pred.grad[m == 0] == 0).all() and (logvar.grad[m == 0] == 0).all()
+
+
+def test_training_missing_targets_do_not_change_the_parameter_gradient():
+    net = _tiny_net()
+    x = torch.randn(3, 12, 5)
+    y = torch.randn(3, 12, 3)
+    m = torch.ones(3, 12, 3)
+    m[1, 6:] = 0  # ground truth of sequence 1 ends at sample 6 (occlusion)
+    m[2, 2:4, 1] = 0  # one joint of sequence 2 missing for two samples
+
+    def grads(targets: torch.Tensor) -> list[torch.Tensor]:
+        net.zero_grad()
+        mean, logvar, _ = net(x)
+        masked_loss(mean, logvar, targets, m, "mse").backward()
+        return [p.grad.clone() for p in net.parameters()]
+
+    g1 = grads(y)
+    y2 = y.clone()
+    y2[m == 0] = 1e6  # anything where there is no ground truth
+    g2 = grads(y2)
+    for a, b in zip(g1, g2, strict=True):
+        assert torch.equal(a, b)
+    # ... while a change where ground truth exists does change it.
+    y3 = y.clone()
+    y3[0, 0, 0] += 1.0
+    g3 = grads(y3)
+    assert any(not torch.equal(a, b) for a, b in zip(g1, g3, strict=True))
+
+
+def test_training_bucketed_gradient_equals_padded_full_batch_gradient():
+    rng = np.random.default_rng(0)
+    B, T, D, n_out = 7, 30, 5, 3
+    x = rng.normal(size=(B, T, D))
+    y = rng.normal(size=(B, T, n_out))
+    lengths = rng.integers(5, T + 1, size=B)
+    y[np.arange(T)[None, :] >= lengths[:, None]] = np.nan  # no ground truth after the end
+    net = _tiny_net()
+
+    def loss_grad(data: SplitTensors) -> list[torch.Tensor]:
+        net.zero_grad()
+        for idx, Tb in data.buckets:
+            mean, logvar, _ = net(data.x[idx, :Tb])
+            loss = masked_loss(mean, logvar, data.y[idx, :Tb], data.m[idx, :Tb], "mse")
+            (loss / data.n_targets).backward()
+        return [p.grad.clone() for p in net.parameters()]
+
+    full = SplitTensors.build(x, y, np.ones(n_out), torch.device("cpu"), n_buckets=1)
+    assert full.x.shape[1] == lengths.max()  # cut at the longest effective length
+    bucketed = SplitTensors.build(x, y, np.ones(n_out), torch.device("cpu"), n_buckets=3)
+    assert len(bucketed.buckets) == 3
+    assert [Tb for _, Tb in bucketed.buckets] == sorted(Tb for _, Tb in bucketed.buckets)
+    # The reference: plain padded full batch over all T samples, loss masked.
+    ref = SplitTensors.build(x, y, np.ones(n_out), torch.device("cpu"), n_buckets=1)
+    ref.x = torch.as_tensor(x, dtype=torch.float32)
+    ref.y = torch.as_tensor(np.nan_to_num(y), dtype=torch.float32)
+    ref.m = torch.as_tensor(np.isfinite(y), dtype=torch.float32)
+    ref.buckets = [(torch.arange(B), T)]
+    for a, b, c in zip(loss_grad(ref), loss_grad(full), loss_grad(bucketed), strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+        torch.testing.assert_close(a, c, rtol=1e-4, atol=1e-6)
+
+
+def test_training_automatic_buckets_follow_the_length_spread():
+    same = np.full(40, 100)
+    assert len(choose_buckets(same, 0)) == 1
+    spread = np.sort(np.r_[np.full(20, 20), np.full(20, 400)])
+    assert len(choose_buckets(spread, 0)) >= 2
+
+
+def test_training_finger_without_ground_truth_still_feeds_the_entire_hand(
+    make_synthetic_dataset,
+):
+    ds = make_synthetic_dataset(n_grasps=6, seed=0)  # last grasp: finger C occluded half-way
+    hand = ds.hand
+    last = ds.grasp_ids[-1]
+    batch = ds.batch([last])
+    cfg = NetworkConfig(layout="hand", hidden=8, head=(8,))
+    x, y, valid, _ = network_arrays(batch, cfg, hand)
+    n_out = y.shape[-1]
+    J = hand.n_joints
+    c_cols = slice(n_out - J, n_out)  # finger C's outputs
+    has_c = np.isfinite(y[0, :, c_cols]).any(axis=1)
+    has_a = np.isfinite(y[0, :, :J]).any(axis=1)
+    t_end_c = int(np.flatnonzero(has_c)[-1]) + 1
+    assert t_end_c < batch.lengths[0] and has_a[t_end_c:].all()
+    # Training keeps the samples after C's end (A and B still have targets there) ...
+    data = SplitTensors.build(x, y, np.ones(n_out), torch.device("cpu"))
+    assert data.x.shape[1] == batch.lengths[0]
+    assert data.m[0, t_end_c:, :J].all() and not data.m[0, t_end_c:, c_cols].any()
+    # ... and finger A's estimate there still depends on finger C's inputs.
+    names = input_names(cfg, hand)
+    c_input = names.index(f"{hand.finger_names[-1]}:c1")
+    norm = Normalisation.fit(x, valid, y, names)
+    est = NetworkEstimator.build(cfg, hand, norm, seed=0)
+    xt = torch.tensor(norm.x(x), dtype=torch.float32, requires_grad=True)
+    mean, _, _ = est.model(xt)
+    mean[0, batch.lengths[0] - 1, 0].backward()
+    assert xt.grad[0, t_end_c:, c_input].abs().sum() > 0

@@ -65,12 +65,27 @@ def test_findings_fail_when_the_numbers_disagree():
 
 
 def test_findings_not_tested_without_their_estimators():
-    s = _status(check_findings(_metrics(ol=_est("openloop", [0.1, 0.2, 0.3], [0.2, 0.3, 0.4]))))
+    ol = _est("openloop", [0.3, 0.2, 0.1], [0.2, 0.3, 0.4], (0.01, 0.2))
+    f = check_findings(_metrics(ol=ol))
+    # open-loop is not one of the paper's approaches: its checks are shown, not counted
+    assert _status(f) == {i: NOT_TESTED for i in range(1, 6)}
+    assert len(f[2]["checks"]) == 2 and not any(c["counted"] for c in f[2]["checks"])
+    only_learned = _metrics(eh=_est("entire-hand", [0.1, 0.2, 0.3], [0.2, 0.3, 0.4]))
+    s = _status(check_findings(only_learned))
     assert s[1] == NOT_TESTED and s[2] == NOT_TESTED
     assert s[4] == NOT_TESTED  # no closing_trend in these metrics
     assert s[3] == HOLDS and s[5] == HOLDS
-    only_learned = _metrics(eh=_est("entire-hand", [0.1, 0.2, 0.3], [0.2, 0.3, 0.4]))
-    assert _status(check_findings(only_learned))[1] == NOT_TESTED
+
+
+def test_uncounted_estimators_do_not_decide_a_finding():
+    m = _metrics(
+        ol=_est("openloop", [0.3, 0.2, 0.1], [0.1, 0.1, 0.1]),  # would fail 3 and 5
+        ana=_est("analytical", [0.1, 0.2, 0.3], [0.2, 0.3, 0.4]),
+    )
+    f = check_findings(m)
+    assert f[2]["status"] == HOLDS and f[4]["status"] == HOLDS
+    assert "not counted" in f[2]["summary"]
+    assert [c["holds"] for c in f[4]["checks"] if not c["counted"]] == [False]
 
 
 def test_confidence_interval_of_a_comparison_is_reported():

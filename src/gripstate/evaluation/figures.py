@@ -298,8 +298,9 @@ def error_over_time(
     plt = _plt()
     names = list(errors)
     R, F = max(len(names), 1), len(fingers)
+    height_in = 0.8 + 1.9 * R
     fig, axes = plt.subplots(
-        R, F, figsize=(1.0 + 3.2 * F, 0.8 + 1.9 * R), sharex=True, sharey=True, squeeze=False
+        R, F, figsize=(1.0 + 3.2 * F, height_in), sharex=True, sharey=True, squeeze=False
     )
     for r, name in enumerate(names):
         for f, finger in enumerate(fingers):
@@ -325,7 +326,7 @@ def error_over_time(
         frameon=False,
     )
     fig.suptitle(title, fontsize=11)
-    fig.tight_layout(rect=(0, 0.04, 1, 1))
+    fig.tight_layout(rect=(0, 0.3 / height_in, 1, 1))
     return _save(fig, path, dpi)
 
 

@@ -11,6 +11,9 @@ comes from its ``kind`` (see :func:`infer_kind`): ``analytical``, ``equal-finger
 2. The entire hand beats equal fingers (every entire-hand vs every equal-finger estimator).
 3. Joint 1 is the most and joint 3 the least accurate (first and last joint of the finger,
    per estimator, whole motion and end state).
+
+Findings 3-5 are claims about the paper's approaches (analytical and learned): checks of other
+estimators (open-loop, unknown kinds) are listed with ``counted: False`` and do not decide.
 4. Error grows as the hand closes (per estimator: mean error of the most closed third of the
    samples, ranked by motor position, above that of the most open third).
 5. End-state error is larger than whole-motion error (per estimator, overall MAE).
@@ -37,6 +40,7 @@ __all__ = [
 
 KINDS = ("analytical", "openloop", "equal-finger", "entire-hand", "learned", "other")
 LEARNED_KINDS = frozenset({"equal-finger", "entire-hand", "learned"})
+PAPER_KINDS = LEARNED_KINDS | {"analytical"}  # findings 3-5 are about the paper's approaches
 HOLDS, FAILS, NOT_TESTED = "holds", "fails", "not tested"
 PARTS = ("whole_motion", "end_state")
 PART_LABEL = {"whole_motion": "whole motion", "end_state": "end state"}
@@ -108,12 +112,18 @@ def _less_check(metrics: Mapping[str, Any], part: str, better: str, worse: str) 
 
 
 def _finding(fid: int, key: str, claim: str, checks: list[dict[str, Any]], missing: str) -> dict:
-    if not checks:
+    for c in checks:
+        c.setdefault("counted", True)
+    counted = [c for c in checks if c["counted"]]
+    if not counted:
         status, summary = NOT_TESTED, missing
     else:
-        n_ok = sum(c["holds"] for c in checks)
-        status = HOLDS if n_ok == len(checks) else FAILS
-        summary = f"{n_ok} of {len(checks)} checks hold"
+        n_ok = sum(c["holds"] for c in counted)
+        status = HOLDS if n_ok == len(counted) else FAILS
+        summary = f"{n_ok} of {len(counted)} checks hold"
+    extra = len(checks) - len(counted)
+    if extra:
+        summary += f"; {extra} more shown for estimators the paper did not have, not counted"
     return {
         "id": fid,
         "key": key,
@@ -149,6 +159,7 @@ def check_findings(metrics: Mapping[str, Any]) -> list[dict[str, Any]]:
     """
     est = metrics["estimators"]
     kinds = _by_kind(metrics)
+    paper_like = {n for n in est if est[n].get("kind") in PAPER_KINDS}
     learned = [n for n in est if est[n].get("kind") in LEARNED_KINDS]
     joints = list(metrics.get("joints") or [])
     findings = []
@@ -210,6 +221,7 @@ def check_findings(metrics: Mapping[str, Any]) -> list[dict[str, Any]]:
                         + ", ".join(f"{j} {_fmt(v)}" for j, v in vals.items())
                         + f" rad (most accurate {lo}, least accurate {hi})",
                         "holds": bool(holds),
+                        "counted": name in paper_like,
                         "numbers": vals,
                         "ci": None,
                         "clear": None,
@@ -221,7 +233,7 @@ def check_findings(metrics: Mapping[str, Any]) -> list[dict[str, Any]]:
             "joint_accuracy_order",
             f"Joint 1 is the most and joint {len(joints) or 3} the least accurate.",
             checks,
-            "needs at least one estimator with two or more joints",
+            "needs an analytical or learned estimator (and two or more joints)",
         )
     )
 
@@ -243,6 +255,7 @@ def check_findings(metrics: Mapping[str, Any]) -> list[dict[str, Any]]:
                 f"{_fmt(c)} rad {'>' if holds else '<='} most open third "
                 f"(g <= {tr['open_g_max']:.0f}) {_fmt(o)} rad{rho_txt}",
                 "holds": bool(holds),
+                "counted": name in paper_like,
                 "numbers": {"open_mean": o, "closed_mean": c, "spearman_rho": rho},
                 "ci": None,
                 "clear": None,
@@ -254,7 +267,7 @@ def check_findings(metrics: Mapping[str, Any]) -> list[dict[str, Any]]:
             "error_grows_while_closing",
             "The error grows as the hand closes.",
             checks,
-            "needs errors against motor position (not in a table of means)",
+            "needs errors against motor position of an analytical or learned estimator",
         )
     )
 
@@ -270,6 +283,7 @@ def check_findings(metrics: Mapping[str, Any]) -> list[dict[str, Any]]:
                 "text": f"{name}: end state {_fmt(e)} rad {'>' if holds else '<='} "
                 f"whole motion {_fmt(w)} rad",
                 "holds": bool(holds),
+                "counted": name in paper_like,
                 "numbers": {"end_state": e, "whole_motion": w},
                 "ci": None,
                 "clear": None,
@@ -281,7 +295,7 @@ def check_findings(metrics: Mapping[str, Any]) -> list[dict[str, Any]]:
             "end_state_worse",
             "The end-state error is larger than the whole-motion error.",
             checks,
-            "needs at least one estimator",
+            "needs an analytical or learned estimator",
         )
     )
     return findings

@@ -380,18 +380,16 @@ def _findings(doc: Document, metrics: Mapping[str, Any]) -> None:
             line += f" On the paper's own Table II: {pf['status']} ({pf['summary']})."
         doc.p(line)
         if f["checks"]:
-            doc.bullets(
-                [
-                    ("holds: " if c["holds"] else "FAILS: ")
-                    + c["text"]
-                    + (
-                        ""
-                        if c.get("clear") is None
-                        else ("; CI excludes 0" if c["clear"] else "; CI includes 0")
-                    )
-                    for c in f["checks"]
-                ]
-            )
+            doc.bullets([_check_line(c) for c in f["checks"]])
+
+
+def _check_line(c: Mapping[str, Any]) -> str:
+    line = ("holds: " if c["holds"] else "FAILS: ") + c["text"]
+    if c.get("clear") is not None:
+        line += "; CI excludes 0" if c["clear"] else "; CI includes 0"
+    if not c.get("counted", True):
+        line = "(not counted, not one of the paper's approaches) " + line
+    return line
 
 
 def _setup(doc: Document, metrics: Mapping[str, Any]) -> None:

@@ -1,0 +1,319 @@
+"""The contact-sensor (taxel) board over a serial port: gripstate's line protocol and reader.
+
+Hardware (seed paper, section III-B): one velostat taxel per phalanx, nine in all, each in a
+voltage divider with a 10 kOhm resistor, read by the 10-bit ADC of a microcontroller at 50 Hz.
+Wired with the taxel on the supply side and the 10 kOhm to ground, the divider's output rises
+as pressure lowers the velostat's resistance, so **the ADC count rises with pressure**.
+
+Protocol (gripstate's own firmware protocol, version 1; not a standard): the board sends one
+ASCII line per sample, 50 lines per second, at 115200 baud 8N1::
+
+    <a1>,<a2>,<a3>,<b1>,<b2>,<b3>,<c1>,<c2>,<c3>\\n
+
+nine decimal ADC counts 0..1023 in the hand's sensor order (finger A proximal, medial, distal,
+then B, then C: ``Hand.c_columns`` order), separated by commas (spaces around them are
+tolerated), ended by ``\\n`` (``\\r\\n`` is accepted). Lines starting with ``#`` are comments
+(e.g. a boot banner ``# gripstate-taxels v1``) and are skipped. Anything else is a malformed
+line: :func:`parse_line` raises :class:`TaxelError` naming the port, the line number and what
+was expected. docs/hardware.md gives the Arduino side.
+
+Normalisation (seed paper: "zeroed at the beginning of each grasp and normalised between 0 and
+1"; the paper does not give the divisor). gripstate uses, per sensor,
+
+    c = clip((raw - raw0) / (adc_max - raw0), 0, 1)
+
+with ``raw0`` the reading at the start of the grasp (mean of the last ``zero_samples``
+samples) and ``adc_max`` = 1023, so an unloaded taxel reads 0 and a taxel at the ADC rail
+reads 1 whatever its unloaded level. Readings below the zero clip to 0.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from gripstate.hand import ROBOTIQ_3F, Hand
+
+__all__ = [
+    "PROTOCOL_VERSION",
+    "TaxelError",
+    "TaxelConfig",
+    "TaxelBoard",
+    "parse_line",
+    "normalise",
+    "format_line",
+]
+
+PROTOCOL_VERSION = 1
+ADC_BITS = 10
+ADC_MAX = (1 << ADC_BITS) - 1  # 1023
+DEFAULT_BAUDRATE = 115200
+MAX_LINE_BYTES = 256  # a valid line is at most ~50 bytes; longer means a wrong baud rate / device
+
+
+class TaxelError(ValueError):
+    """The taxel board sent something that is not a protocol line, or nothing at all."""
+
+
+def parse_line(
+    line: str | bytes, n_values: int, adc_max: int = ADC_MAX, source: str = "taxels"
+) -> np.ndarray | None:
+    """One protocol line -> ``(n_values,)`` int ADC counts; None for a comment or blank line.
+
+    Raises:
+        TaxelError: naming ``source`` (port and line number) and what was expected.
+    """
+    if isinstance(line, bytes):
+        try:
+            line = line.decode("ascii")
+        except UnicodeDecodeError:
+            raise TaxelError(
+                f"{source}: not ASCII ({line[:40]!r}); is the baud rate {DEFAULT_BAUDRATE}?"
+            ) from None
+    text = line.strip()
+    if not text or text.startswith("#"):
+        return None
+    parts = [p.strip() for p in text.split(",")]
+    expected = f"expected {n_values} comma-separated integers 0..{adc_max}"
+    if len(parts) != n_values:
+        raise TaxelError(f"{source}: {expected}, got {len(parts)} fields in {text[:80]!r}")
+    try:
+        values = np.array([int(p, 10) for p in parts], dtype=np.int64)
+    except ValueError:
+        raise TaxelError(f"{source}: {expected}, got {text[:80]!r}") from None
+    bad = np.flatnonzero((values < 0) | (values > adc_max))
+    if bad.size:
+        raise TaxelError(
+            f"{source}: {expected}; field {int(bad[0]) + 1} is {int(values[bad[0]])} in "
+            f"{text[:80]!r}"
+        )
+    return values
+
+
+def format_line(counts: np.ndarray | list[int]) -> bytes:
+    """The protocol line for ``counts`` (what the firmware sends; used by tests and demos)."""
+    return (",".join(str(int(v)) for v in np.ravel(counts)) + "\n").encode("ascii")
+
+
+def normalise(raw: np.ndarray, zero: np.ndarray, adc_max: int = ADC_MAX) -> np.ndarray:
+    """Zeroed, normalised readings in [0, 1] (see the module docstring).
+
+    Args:
+        raw: ADC counts, any shape.
+        zero: counts at the start of the grasp, same shape (or broadcastable).
+        adc_max: full-scale ADC count (1023 for 10 bits).
+    """
+    raw = np.asarray(raw, dtype=np.float64)
+    zero = np.asarray(zero, dtype=np.float64)
+    span = np.maximum(adc_max - zero, 1.0)  # a taxel zeroed at the rail cannot rise further
+    return np.clip((raw - zero) / span, 0.0, 1.0)
+
+
+@dataclass
+class TaxelConfig:
+    """Reader settings.
+
+    Attributes:
+        adc_max: full-scale count (1023 = 10-bit ADC).
+        zero_samples: how many recent samples are averaged into the zero (raw0).
+        timeout_s: longest wait for a line before :class:`TaxelError` (the board sends 50/s).
+        max_bad_lines: malformed lines in a row tolerated (skipped, counted) before raising;
+            0 = raise on the first one. The first line after opening is dropped (it is
+            usually cut in half).
+    """
+
+    adc_max: int = ADC_MAX
+    zero_samples: int = 5
+    timeout_s: float = 0.5
+    max_bad_lines: int = 3
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.adc_max <= 65535:
+            raise ValueError(f"adc_max {self.adc_max}: expected 1..65535")
+        if self.zero_samples < 1:
+            raise ValueError(f"zero_samples {self.zero_samples}: expected at least 1")
+        if not self.timeout_s > 0:
+            raise ValueError(f"timeout_s {self.timeout_s}: expected a positive number")
+        if self.max_bad_lines < 0:
+            raise ValueError(f"max_bad_lines {self.max_bad_lines}: expected 0 or more")
+
+
+class TaxelBoard:
+    """Reads the taxel board's lines from a pyserial port; a live ``ContactSource``.
+
+    Args:
+        port: an open pyserial port (``serial.Serial`` or ``serial_for_url(...)``) with a
+            read timeout set.
+        hand: gives the sensor count and order (``hand.n_fingers * hand.n_sensors`` values).
+        config: see :class:`TaxelConfig`.
+        name: for messages (the device path).
+        skip_first_line: drop the first line received (cut in half when the port opens
+            mid-line). Tests writing whole lines to ``loop://`` pass False.
+        clock: monotonic seconds, to notice a board that stopped sending.
+    """
+
+    def __init__(
+        self,
+        port: Any,
+        hand: Hand = ROBOTIQ_3F,
+        config: TaxelConfig | None = None,
+        name: str = "taxels",
+        skip_first_line: bool = True,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.port = port
+        self._clock = clock
+        self._last_sample_at = clock()
+        self.hand = hand
+        self.config = config or TaxelConfig()
+        self.name = name
+        self.shape = (hand.n_fingers, hand.n_sensors)
+        self.n_values = hand.n_fingers * hand.n_sensors
+        self.lines_read = 0
+        self.bad_lines = 0
+        self._bad_in_a_row = 0
+        self._buffer = bytearray()
+        self._skip_first = skip_first_line
+        self._recent: deque[np.ndarray] = deque(maxlen=self.config.zero_samples)
+        self._latest: np.ndarray | None = None
+        self._zero = np.zeros(self.shape)
+
+    @classmethod
+    def open(
+        cls,
+        url: str,
+        hand: Hand = ROBOTIQ_3F,
+        config: TaxelConfig | None = None,
+        baudrate: int = DEFAULT_BAUDRATE,
+    ) -> TaxelBoard:
+        """Open a serial device (``/dev/ttyACM0``, ``COM3``) or a pyserial URL (``loop://``,
+        ``socket://host:port``)."""
+        import serial
+
+        config = config or TaxelConfig()
+        try:
+            port = serial.serial_for_url(url, baudrate=baudrate, timeout=config.timeout_s)
+        except (serial.SerialException, ValueError) as e:
+            raise TaxelError(
+                f"cannot open the taxel board at {url!r}: {e} (check the cable, the device name "
+                "and permissions, e.g. membership of the dialout group)"
+            ) from None
+        try:
+            port.reset_input_buffer()
+        except (serial.SerialException, AttributeError):
+            pass
+        return cls(port, hand, config, name=url)
+
+    def close(self) -> None:
+        self.port.close()
+
+    def __enter__(self) -> TaxelBoard:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ---- reading --------------------------------------------------------------------------
+    def _take_lines(self) -> list[bytes]:
+        lines = []
+        while (i := self._buffer.find(b"\n")) >= 0:
+            lines.append(bytes(self._buffer[: i + 1]))
+            del self._buffer[: i + 1]
+        if len(self._buffer) > MAX_LINE_BYTES:
+            head = bytes(self._buffer[:40])
+            self._buffer.clear()
+            raise TaxelError(
+                f"{self.name}: more than {MAX_LINE_BYTES} bytes without a newline ({head!r}); "
+                f"is this the taxel board, at {DEFAULT_BAUDRATE} baud?"
+            )
+        return lines
+
+    def _fill(self, block: bool) -> int:
+        """Move the bytes that arrived into the buffer; returns how many."""
+        before = len(self._buffer)
+        waiting = getattr(self.port, "in_waiting", 0)
+        if waiting:
+            self._buffer += self.port.read(waiting)
+        elif block:
+            self._buffer += self.port.read(1)  # waits up to the port's timeout
+            waiting = getattr(self.port, "in_waiting", 0)
+            if waiting:
+                self._buffer += self.port.read(waiting)
+        return len(self._buffer) - before
+
+    def _accept(self, line: bytes) -> np.ndarray | None:
+        if self._skip_first:
+            self._skip_first = False
+            return None
+        self.lines_read += 1
+        source = f"{self.name}, line {self.lines_read}"
+        try:
+            values = parse_line(line, self.n_values, self.config.adc_max, source)
+        except TaxelError:
+            self.bad_lines += 1
+            self._bad_in_a_row += 1
+            if self._bad_in_a_row > self.config.max_bad_lines:
+                raise
+            return None
+        if values is None:
+            return None
+        self._bad_in_a_row = 0
+        return values.reshape(self.shape)
+
+    def poll(self, block: bool = True) -> int:
+        """Read whatever has arrived (waiting up to the timeout for something when ``block``);
+        returns how many samples were parsed. The newest becomes :meth:`latest_raw`."""
+        deadline = self._clock() + self.config.timeout_s
+        n = 0
+        while True:
+            got = self._fill(block and n == 0)
+            for line in self._take_lines():
+                values = self._accept(line)
+                if values is not None:
+                    self._latest = values
+                    self._recent.append(values)
+                    n += 1
+            if n or not block or got == 0 or self._clock() >= deadline:
+                break  # got == 0: the port's own timeout passed with nothing
+        if n:
+            self._last_sample_at = self._clock()
+        return n
+
+    def latest_raw(self) -> np.ndarray:
+        """The newest sample, ``(F, S)`` ADC counts, reading new lines first.
+
+        Raises:
+            TaxelError: when no sample arrived within the timeout.
+        """
+        new = self.poll(block=self._latest is None)
+        if self._latest is None:
+            raise TaxelError(
+                f"{self.name}: no sample from the taxel board within {self.config.timeout_s} s "
+                "(is it plugged in and running gripstate's firmware at "
+                f"{DEFAULT_BAUDRATE} baud?)"
+            )
+        if not new and self._clock() - self._last_sample_at > self.config.timeout_s:
+            raise TaxelError(
+                f"{self.name}: the taxel board stopped sending (no line for more than "
+                f"{self.config.timeout_s} s)"
+            )
+        return self._latest
+
+    # ---- ContactSource --------------------------------------------------------------------
+    def zero(self) -> None:
+        """Take the current reading (mean of the recent ``zero_samples``) as the grasp's zero."""
+        self.latest_raw()
+        self._zero = np.mean(np.stack(list(self._recent)), axis=0)
+
+    @property
+    def zero_counts(self) -> np.ndarray:
+        return self._zero.copy()
+
+    def read(self) -> np.ndarray:
+        """Newest sample, zeroed and normalised: ``(F, S)`` in [0, 1]."""
+        return normalise(self.latest_raw(), self._zero, self.config.adc_max)

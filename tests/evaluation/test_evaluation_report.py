@@ -12,6 +12,7 @@ from typer.testing import CliRunner
 from gripstate.dataset import SequenceBatch, write_dataset
 from gripstate.estimators.base import Estimator, Stream
 from gripstate.evaluation import FIGURES, EvaluationConfig, evaluate
+from gripstate.evaluation.report import summary_markdown
 from gripstate.hand import Finger, Hand, Joint
 
 FAST = dict(n_bootstrap=50, dpi=40)
@@ -84,6 +85,8 @@ def test_report_builds_with_table_figures_and_known_numbers(make_synthetic_datas
     for fid in range(1, 6):
         assert f"({fid})" in md
     assert "FAILS" in md and "HOLDS" in md
+    summary = summary_markdown(m)  # what a README quotes
+    assert "| Joint 1 |" in summary and "(5) " in summary and "FAILS" in summary
     rows = (out / "per_grasp.csv").read_text().splitlines()
     assert len(rows) == 1 + 3 * 4 * ds.hand.n_fingers * ds.hand.n_joints
 

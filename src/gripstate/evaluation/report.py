@@ -24,7 +24,14 @@ from typing import Any
 from gripstate.dataset.io import atomic_write_text
 from gripstate.evaluation.paper import PAPER_ESTIMATOR_LABELS, PAPER_TABLE_II
 
-__all__ = ["Document", "build_report", "write_report", "to_markdown", "to_html"]
+__all__ = [
+    "Document",
+    "build_report",
+    "summary_markdown",
+    "write_report",
+    "to_markdown",
+    "to_html",
+]
 
 PARTS = (("whole_motion", "Whole closing motion"), ("end_state", "End state"))
 STATUS_MARK = {"holds": "HOLDS", "fails": "FAILS", "not tested": "NOT TESTED"}
@@ -501,3 +508,17 @@ def build_report(
         "docs/evaluation.md); per-grasp errors in `per_grasp.csv`."
     )
     return doc
+
+
+def summary_markdown(metrics: Mapping[str, Any]) -> str:
+    """Table II (rad), the paper's beside it, and one line per finding: for a README."""
+    doc = Document()
+    _table_ii(doc, metrics, "rad")
+    _paper_table(doc, metrics)
+    doc.bullets(
+        [
+            f"({f['id']}) {f['claim']} **{STATUS_MARK[f['status']]}**: {f['summary']}"
+            for f in metrics["findings"]
+        ]
+    )
+    return to_markdown(doc)

@@ -374,6 +374,31 @@ class RobotiqGripper:
         self._command = replace(self._command, fingers=fingers)
         return status
 
+    def resume(self) -> GripperStatus:
+        """Carry on with a gripper activated earlier (by another process or program).
+
+        Reads the status and takes the current requests (gPR echoes) and mode as this
+        client's command state, so :meth:`move` can be used without a new activation.
+        Speed and force are not echoed by the gripper: later single-finger moves send speed
+        255 and force 0 for the fingers they do not move.
+        """
+        status = self.status()
+        if not status.ready:
+            raise GripperError(
+                f"gripper at {self.address} is not activated ({status.summary()}); run "
+                "`gripstate gripper activate` (or RobotiqGripper.activate()) first"
+            )
+        fingers = {n: FingerCommand(status.fingers[n].requested, 255, 0) for n in FINGERS}
+        abc = {status.fingers[n].requested for n in ("A", "B", "C")}
+        self._command = GripperCommand(
+            activate=True,
+            mode=status.mode,
+            go=status.go,
+            individual_fingers=len(abc) > 1,
+            fingers=fingers,
+        )
+        return status
+
     def _require_active(self, what: str) -> None:
         if not self._command.activate:
             raise GripperError(

@@ -96,15 +96,33 @@ def sample_config(trial: Any, tc: TuneConfig) -> RunConfig:
     return RunConfig(name=f"{tc.model}-trial{trial.number}", network=net, train=train)
 
 
+def storage_url(storage: str | None, out_dir: Path) -> str:
+    """The SQLAlchemy URL of a storage option (default: SQLite file in ``out_dir``).
+
+    A bare ``postgresql://`` URL means psycopg 3 to SQLAlchemy 2.1; when only psycopg2 is
+    installed (gripstate's ``postgres`` extra), the URL is pointed at the psycopg2 driver.
+    """
+    if storage is None:
+        return f"sqlite:///{(out_dir / 'study.db').resolve()}"
+    for bare in ("postgresql://", "postgres://"):
+        if storage.startswith(bare):
+            import importlib.util
+
+            if importlib.util.find_spec("psycopg") is None and importlib.util.find_spec("psycopg2"):
+                return "postgresql+psycopg2://" + storage[len(bare) :]
+            return "postgresql://" + storage[len(bare) :]
+    return storage
+
+
 def open_study(tc: TuneConfig, out_dir: Path, seed: int) -> Any:
     """Create or join the study; retried, since two workers may create it at the same time."""
     import optuna
 
-    url = tc.storage or f"sqlite:///{(out_dir / 'study.db').resolve()}"
+    url = storage_url(tc.storage, out_dir)
     sampler = optuna.samplers.TPESampler(seed=seed, n_startup_trials=5)
     pruner = optuna.pruners.MedianPruner(n_startup_trials=2, n_warmup_steps=tc.prune_warmup_epochs)
     last: Exception | None = None
-    for attempt in range(20):
+    for attempt in range(8):
         try:
             storage = optuna.storages.RDBStorage(url, engine_kwargs={"pool_pre_ping": True})
             return optuna.create_study(
@@ -115,6 +133,8 @@ def open_study(tc: TuneConfig, out_dir: Path, seed: int) -> Any:
                 direction="minimize",
                 load_if_exists=True,
             )
+        except ImportError as e:
+            raise RuntimeError(f"tune: storage {url.split('@')[-1]!r}: {e}") from None
         except Exception as e:  # noqa: BLE001 - races on table/study creation; retried
             last = e
             time.sleep(0.2 + random.random() * 0.5 * (attempt + 1))

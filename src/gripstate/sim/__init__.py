@@ -1,0 +1,16 @@
+"""MuJoCo simulator of the hand and of the paper's experiment (section V), producing datasets.
+
+* :mod:`.mjcf` -- the MJCF model generated from a :class:`~gripstate.hand.Hand` (transmission,
+  pads, touch sensors) and the cam between motor position and drive tendon;
+* :mod:`.objects` -- the 20 named objects and their seeded randomisation;
+* :mod:`.grasp` -- one grasp, fully open to the end of motion;
+* :mod:`.sensors` -- velostat taxels and the AprilTag camera rig's ground truth;
+* :mod:`.experiment` -- :class:`ExperimentConfig`, :func:`simulate`, :func:`simulate_to`;
+* :mod:`.render` -- pictures and videos of a simulated grasp.
+
+MuJoCo is imported by the modules that need it, not by this package.
+"""
+
+from gripstate.sim.experiment import ExperimentConfig, simulate, simulate_to
+
+__all__ = ["ExperimentConfig", "simulate", "simulate_to"]

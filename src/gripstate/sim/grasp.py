@@ -54,7 +54,7 @@ class PhysicsParams:
         hand_height_m: palm centre above the table.
     """
 
-    closing_speed_counts_per_s: float = 48.0
+    closing_speed_counts_per_s: float = 42.0
     control_period_s: float = 0.004
     sensor_rate_hz: float = 50.0
     settle_s: float = 0.3

@@ -79,17 +79,17 @@ class FingerParams:
         g_offset_counts: backlash / zero offset of the motor, counts.
     """
 
-    preload_nm: tuple[float, float, float] = (0.60, 0.80, 0.56)
-    spring_stiffness_nm_per_rad: float = 0.04
-    damping_nms: float = 0.01
+    preload_nm: tuple[float, float, float] = (0.90, 1.20, 0.84)
+    spring_stiffness_nm_per_rad: float = 0.06
+    damping_nms: float = 0.015
     frictionloss_nm: float = 0.0
-    j1_friction_nm: float = 0.12
-    armature_kgm2: float = 0.002
+    j1_friction_nm: float = 0.18
+    armature_kgm2: float = 0.003
     c2: float = 0.35 + 0.5 * (1 - 0.35) / 0.9
     c3: float = 0.35
-    kp: float = 1000.0
-    kv: float = 1.0
-    force_limit_nm: float = 2.5
+    kp: float = 1500.0
+    kv: float = 1.5
+    force_limit_nm: float = 3.75
     holding_factor: float = 4.0
     cam_gain: float = 1.0
     g_offset_counts: float = 0.0
@@ -235,7 +235,7 @@ def sample_finger_params(hand: Hand, rng: np.random.Generator) -> tuple[FingerPa
 
     Preloads share one scale per finger (+-6 %) plus 1 % per joint, so the order in which the
     joints move is kept; stiffness, damping and joint 1's friction +-20 %; dry friction of
-    joints 2 and 3 up to 0.004 N m; motor force
+    joints 2 and 3 up to 0.006 N m; motor force
     limit +-7 %; cam gain 0.5 % (linkage tolerance); motor zero offset / backlash +-1.5 counts.
     """
     out = []
@@ -251,7 +251,7 @@ def sample_finger_params(hand: Hand, rng: np.random.Generator) -> tuple[FingerPa
                     base.spring_stiffness_nm_per_rad * rng.uniform(0.8, 1.2)
                 ),
                 damping_nms=float(base.damping_nms * rng.uniform(0.8, 1.2)),
-                frictionloss_nm=float(rng.uniform(0.0, 0.004)),
+                frictionloss_nm=float(rng.uniform(0.0, 0.006)),
                 j1_friction_nm=float(base.j1_friction_nm * rng.uniform(0.8, 1.2)),
                 force_limit_nm=float(base.force_limit_nm * rng.uniform(0.93, 1.07)),
                 cam_gain=float(1 + rng.normal(0, 0.005)),
@@ -592,3 +592,29 @@ def scene_xml(
     for el in objects or ():
         world.append(el)
     return _tostring(root)
+
+
+MODEL_FOLDER_FILES = ("robotiq_3f.xml", "scene.xml")
+
+
+def model_folder_texts(hand: Hand) -> dict[str, str]:
+    """The model folder's generated files (nominal fingers): ``{file name: XML text}``."""
+    hand_file = MODEL_FOLDER_FILES[0]
+    return {
+        hand_file: hand_xml(hand),
+        MODEL_FOLDER_FILES[1]: scene_xml(hand, include=hand_file),
+    }
+
+
+def write_model_folder(hand: Hand, folder: str) -> list[str]:
+    """(Re)generate the model folder's XML files; returns the paths written."""
+    from pathlib import Path
+
+    from gripstate.dataset.io import atomic_write_text
+
+    out = []
+    for name, text in model_folder_texts(hand).items():
+        path = Path(folder) / name
+        atomic_write_text(path, text)
+        out.append(str(path))
+    return out

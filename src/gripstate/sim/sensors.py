@@ -68,7 +68,7 @@ class TaxelParams:
 
     r_fixed_ohm: float = 10_000.0
     r_open_ohm: float = 200_000.0
-    r_ref_ohm: float = 836_000.0
+    r_ref_ohm: float = 498_000.0
     exponent: float = 2.32
     r_min_ohm: float = 300.0
     adc_bits: int = 10

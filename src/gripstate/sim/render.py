@@ -1,0 +1,136 @@
+"""Pictures and videos of one simulated grasp, rendered headless.
+
+MuJoCo picks its OpenGL backend from ``MUJOCO_GL`` when it is first imported: set it to
+``egl`` (GPU or Mesa EGL) or ``osmesa`` (software) *before* importing mujoco. The ``render``
+command sets ``egl`` when nothing is set.
+
+Output by file name: ``NAME.gif`` (Pillow), ``NAME.mp4`` (OpenCV, mp4v), ``NAME.png`` (one still
+of the final frame), anything else a folder of ``frame_00000.png`` files.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gripstate.hand import ROBOTIQ_3F, Hand
+from gripstate.sim.experiment import ExperimentConfig, hand_variations, plan_grasps
+from gripstate.sim.grasp import place_clear, run_grasp
+
+__all__ = ["render_grasp"]
+
+
+def _write_frames(frames: list[np.ndarray], out: Path, fps: float) -> list[Path]:
+    from PIL import Image
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    suffix = out.suffix.lower()
+    if suffix == ".gif":
+        tmp = out.with_name(f".{out.name}.tmp.gif")
+        imgs = [Image.fromarray(f) for f in frames]
+        imgs[0].save(tmp, save_all=True, append_images=imgs[1:], duration=int(1000 / fps), loop=0)
+        os.replace(tmp, out)
+        return [out]
+    if suffix == ".mp4":
+        import cv2
+
+        tmp = out.with_name(f".{out.name}.tmp.mp4")
+        h, w = frames[0].shape[:2]
+        writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
+        if not writer.isOpened():
+            raise ValueError(f"{out}: OpenCV cannot write MP4 here; use .gif or PNG frames")
+        for f in frames:
+            writer.write(f[:, :, ::-1])
+        writer.release()
+        os.replace(tmp, out)
+        return [out]
+    if suffix == ".png":
+        tmp = out.with_name(f".{out.name}.tmp.png")
+        Image.fromarray(frames[-1]).save(tmp)
+        os.replace(tmp, out)
+        return [out]
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for i, f in enumerate(frames):
+        p = out / f"frame_{i:05d}.png"
+        Image.fromarray(f).save(p)
+        paths.append(p)
+    return paths
+
+
+def render_grasp(
+    out: str | os.PathLike[str],
+    config: ExperimentConfig | None = None,
+    grasp: str | int = 0,
+    hand: Hand = ROBOTIQ_3F,
+    fps: float = 25.0,
+    width: int = 480,
+    height: int = 360,
+    camera: str = "side",
+    speed: float = 1.0,
+) -> dict[str, Any]:
+    """Simulate one grasp of the experiment and write what a camera sees.
+
+    Args:
+        out: output path (.gif, .mp4, .png, or a folder for PNG frames).
+        config: the experiment (default: the default dataset's); the grasp is the same as in
+            ``simulate(config)``.
+        grasp: grasp id (e.g. ``"wooden_block-1"``) or index in the plan.
+        fps: frames per second of the output, in video time.
+        width, height: image size in pixels.
+        camera: a camera of the scene: ``"side"`` or ``"top"``.
+        speed: simulated seconds per second of video (2 = twice as fast).
+    Returns:
+        ``{"files": [...], "frames": n, "grasp": id, "object": name, "duration_s": ...}``.
+    """
+    import mujoco
+
+    if fps <= 0 or speed <= 0:
+        raise ValueError("fps and speed must be positive")
+    config = config or ExperimentConfig()
+    plans = plan_grasps(config, hand)
+    if isinstance(grasp, int):
+        if not 0 <= grasp < len(plans):
+            raise ValueError(f"grasp index {grasp}: expected 0..{len(plans) - 1}")
+        plan = plans[grasp]
+    else:
+        by_id = {p.grasp_id: p for p in plans}
+        if grasp not in by_id:
+            raise ValueError(f"unknown grasp {grasp!r}; expected one of {list(by_id)[:6]} ...")
+        plan = by_id[grasp]
+    mp, _ = hand_variations(config, hand)
+    obj, model = place_clear(hand, mp, plan.obj, config.fixed_objects, config.physics.hand_height_m)
+    try:
+        model.camera(camera)
+    except KeyError:
+        raise ValueError(f"unknown camera {camera!r}; expected 'side' or 'top'") from None
+    model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
+    model.vis.global_.offheight = max(model.vis.global_.offheight, height)
+    renderer = mujoco.Renderer(model, height=height, width=width)
+    frames: list[np.ndarray] = []
+    period = speed / fps
+    next_t = [0.0]
+
+    def on_tick(t: float, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        if t + 1e-9 >= next_t[0]:
+            renderer.update_scene(d, camera=camera)
+            frames.append(renderer.render().copy())
+            next_t[0] += period
+
+    physics = replace(config.physics, truth_tail_s=0.0)
+    rec = run_grasp(
+        hand, mp, physics, obj, fixed=config.fixed_objects, on_tick=on_tick, model=model
+    )
+    renderer.close()
+    files = _write_frames(frames, Path(out), fps)
+    return {
+        "files": [str(f) for f in files],
+        "frames": len(frames),
+        "grasp": plan.grasp_id,
+        "object": obj.name,
+        "duration_s": float(rec.t[-1]),
+    }

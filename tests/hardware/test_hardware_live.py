@@ -22,6 +22,7 @@ from gripstate.hardware.live import (
     RobotiqSource,
     estimate_columns,
     live_provenance,
+    ros_joint_names,
     run_live,
 )
 from gripstate.hardware.taxels import TaxelBoard, TaxelConfig, format_line
@@ -256,3 +257,10 @@ def test_robotiq_source_maps_hand_fingers():
             return Status()
 
     np.testing.assert_array_equal(RobotiqSource(Gripper(), HAND).read_positions(), [10, 20, 30])
+
+
+def test_ros_joint_names_cover_every_json_key():
+    names = ros_joint_names(HAND, prefix="l_")
+    assert list(names) == [c.removeprefix("q_") for c in HAND.q_columns]
+    assert names["A1"] == "l_finger_middle_joint_1"
+    assert names["B3"] == "l_finger_1_joint_3" and names["C2"] == "l_finger_2_joint_2"

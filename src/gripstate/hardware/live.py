@@ -53,7 +53,12 @@ __all__ = [
     "sample_record",
     "run_live",
     "estimate_columns",
+    "ROS_FINGER_NAMES",
+    "ros_joint_names",
 ]
+
+#: gripstate finger -> finger name in the ROS-Industrial robotiq URDF (robotiq-3f.md).
+ROS_FINGER_NAMES = {"A": "finger_middle", "B": "finger_1", "C": "finger_2"}
 
 
 class GripperSource(Protocol):
@@ -176,6 +181,22 @@ class GraspSegmenter:
 def estimate_columns(hand: Hand) -> list[str]:
     """Recording columns of the estimate: ``qhat_A1``, ... (``q_*`` order)."""
     return ["qhat_" + c.removeprefix("q_") for c in hand.q_columns]
+
+
+def ros_joint_names(hand: Hand, prefix: str = "") -> dict[str, str]:
+    """JSON ``q`` key -> ROS URDF joint name, e.g. ``"A3" -> "finger_middle_joint_3"``.
+
+    Only the names: the angle conventions differ for joint 3 (see docs/hardware.md), so a
+    bridge must convert the values too. ``prefix`` is the URDF's joint prefix (e.g. ``"l_"``).
+    """
+    unknown = [f for f in hand.finger_names if f not in ROS_FINGER_NAMES]
+    if unknown:
+        raise ValueError(f"hand {hand.name!r}: no ROS names for fingers {unknown}")
+    return {
+        f"{f.name}{j.name}": f"{prefix}{ROS_FINGER_NAMES[f.name]}_joint_{j.name}"
+        for f in hand.fingers
+        for j in f.joints
+    }
 
 
 def _num(x: float) -> float | None:

@@ -482,8 +482,9 @@ class SimulatedGripperServer:
         self.stop()
 
     def serve_forever(self) -> None:
-        """Serve in the calling thread until interrupted (Ctrl-C)."""
-        self.start()
+        """Block the calling thread until interrupted (Ctrl-C); starts the server if needed."""
+        if self._thread is None:
+            self.start()
         try:
             while self._thread is not None and self._thread.is_alive():
                 self._thread.join(0.5)

@@ -36,9 +36,13 @@ TimeoutOpt = typer.Option(1.0, "--io-timeout", help="Modbus reply timeout, secon
 @contextlib.contextmanager
 def hardware_errors() -> Iterator[None]:
     """Bad addresses, unreachable gripper, faults, bad taxel lines: one message, exit 2."""
+    import logging
+
     from gripstate.dataset.schema import DatasetError
     from gripstate.hardware.robotiq import GripperError
 
+    # pymodbus logs connection failures itself; our errors already say what went wrong.
+    logging.getLogger("pymodbus.logging").setLevel(logging.CRITICAL)
     try:
         yield
     except (GripperError, DatasetError, ValueError, OSError, TimeoutError) as e:

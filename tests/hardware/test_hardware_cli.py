@@ -93,3 +93,10 @@ def test_live_command_records_a_valid_dataset(url, tmp_path):
     assert r.exit_code == 2 and "already exists" in r.output
     r = invoke("live", "--gripper", url, "--taxels", "none", "--estimator", "nope")
     assert r.exit_code == 2 and "nope" in r.output
+
+
+def test_live_stops_cleanly_when_the_taxel_board_is_silent(url, tmp_path):
+    rec = tmp_path / "rec"
+    r = invoke("live", "--gripper", url, "--taxels", "loop://", "--record", str(rec))
+    assert r.exit_code == 2 and "no sample from the taxel board" in r.output
+    assert not rec.exists()  # nothing recorded, nothing half-written

@@ -233,21 +233,22 @@ def live(
             + "; Ctrl-C stops",
             highlight=False,
         )
-        summary = run_live(RobotiqSource(grip, hand), contacts, est, config, sink, recorder)
-        console.print(
-            f"{summary.samples} samples, {summary.grasps} grasp(s) in {summary.elapsed_s:.1f} s"
-            f" ({summary.overruns} late ticks)",
-            highlight=False,
-        )
-        if recorder is not None:
-            if len(recorder) == 0:
-                console.print("[yellow]nothing recorded (no samples)[/]")
-            else:
+        try:
+            summary = run_live(RobotiqSource(grip, hand), contacts, est, config, sink, recorder)
+        finally:  # a lost gripper or taxel board ends the session: keep what was recorded
+            if recorder is not None and len(recorder) > 0:
                 prov = live_provenance(
                     est, config, {"gripper": gripper, "taxels": taxels, "estimator": estimator}
                 )
                 path = recorder.write(record, prov, rate, overwrite=overwrite)
                 console.print(f"[green]recorded {len(recorder)} samples to {path}[/]")
+            elif recorder is not None:
+                console.print("[yellow]nothing recorded (no samples)[/]")
+        console.print(
+            f"{summary.samples} samples, {summary.grasps} grasp(s) in {summary.elapsed_s:.1f} s"
+            f" ({summary.overruns} late ticks)",
+            highlight=False,
+        )
 
 
 def register(app: typer.Typer) -> None:

@@ -1,0 +1,274 @@
+"""The main job: the seed paper's experiment end to end, on the embedded defaults.
+
+    data (simulated, or the user's) -> split 80/20 by whole grasps -> train every network
+    -> evaluate every estimator on the test grasps -> report
+
+Output folder::
+
+    OUT/
+      reproduce.json   resolved config, versions, timings and the outcome of every stage
+      data/            the simulated dataset (absent with --data)
+      split.json       train / test grasp ids and how they were drawn
+      runs/<model>/    one run folder per network (weights, config, split, loss curve)
+      tune/            the Optuna study (with --tune)
+      report/          metrics.json, report.html, report.md, figures/*.png
+
+With ``resume`` an interrupted job picks up where it stopped: the dataset and finished runs are
+reused, an interrupted run continues from its last checkpoint.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from gripstate.dataset.io import Dataset, atomic_write_text, load_dataset
+from gripstate.dataset.sequences import split_grasps
+from gripstate.provenance import versions
+
+__all__ = ["ReproduceConfig", "reproduce", "QUICK_OBJECTS"]
+
+DEFAULT_MODELS = ("equal-finger", "entire-hand", "gripstate")
+# A smoke run: few objects of different kinds, few grasps, few epochs.
+QUICK_OBJECTS = (
+    "wooden_block",
+    "water_bottle",
+    "rubber_ball",
+    "paperback",
+    "foam_block",
+    "soda_can",
+)
+
+
+@dataclass(frozen=True)
+class ReproduceConfig:
+    """What the main job does (saved in ``reproduce.json``).
+
+    Attributes:
+        data: a dataset of the user's instead of the simulator's (folder, Parquet or CSV).
+        objects: simulated objects (None: the 20 defaults).
+        grasps_per_object: simulated grasps per object (3, as in the paper).
+        fixed_objects: weld the simulated objects in place (the analytical model's world).
+        seed: seed of the simulation, the split and the training.
+        models: network presets to train (see ``gripstate train --help``).
+        epochs: epochs per network (None: each preset's own, 1000 for the paper's networks).
+        test_fraction: share of whole grasps kept for the test (0.2, as in the paper).
+        split_by_object: keep whole objects out of training (unseen test objects).
+        workers: simulation worker processes.
+        tune_trials: Optuna trials of the entire-hand search before training (0 = no tuning).
+        tune_epochs: epochs per tuning trial.
+        n_bootstrap: bootstrap resamples of the confidence intervals.
+    """
+
+    data: str | None = None
+    objects: tuple[str, ...] | None = None
+    grasps_per_object: int = 3
+    fixed_objects: bool = False
+    seed: int = 0
+    models: tuple[str, ...] = DEFAULT_MODELS
+    epochs: int | None = None
+    test_fraction: float = 0.2
+    split_by_object: bool = False
+    workers: int = 2
+    tune_trials: int = 0
+    tune_epochs: int = 150
+    n_bootstrap: int = 1000
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        from gripstate.training.config import PRESETS
+
+        unknown = [m for m in self.models if m not in PRESETS]
+        if unknown:
+            raise ValueError(f"models: unknown {unknown}; expected names from {sorted(PRESETS)}")
+        if self.epochs is not None and self.epochs < 1:
+            raise ValueError(f"epochs: expected a positive integer, got {self.epochs}")
+        if not 0.0 < self.test_fraction < 1.0:
+            raise ValueError(
+                f"test_fraction: expected a number in (0, 1), got {self.test_fraction}"
+            )
+        if self.grasps_per_object < 1 or self.workers < 1 or self.tune_trials < 0:
+            raise ValueError("grasps_per_object and workers must be >= 1, tune_trials >= 0")
+
+    @classmethod
+    def quick(cls, **overrides: Any) -> ReproduceConfig:
+        """A smoke run of about a minute: 6 objects x 2 grasps, 30 epochs."""
+        base = {"objects": QUICK_OBJECTS, "grasps_per_object": 2, "epochs": 30, "n_bootstrap": 200}
+        return cls(**{**base, **overrides})
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def _say(log: Callable[[str], None] | None, text: str) -> None:
+    if log is not None:
+        log(text)
+
+
+def _load_or_simulate(
+    cfg: ReproduceConfig, out: Path, resume: bool, progress: bool, log: Callable[[str], None] | None
+) -> Dataset:
+    if cfg.data is not None:
+        _say(log, f"[1/4] data: {cfg.data}")
+        return load_dataset(cfg.data)
+    from gripstate.sim.experiment import ExperimentConfig, simulate_to
+
+    data_dir = out / "data"
+    if resume and data_dir.exists():
+        _say(log, f"[1/4] data: reusing {data_dir}")
+        return load_dataset(data_dir)
+    kwargs: dict[str, Any] = {
+        "grasps_per_object": cfg.grasps_per_object,
+        "fixed_objects": cfg.fixed_objects,
+        "seed": cfg.seed,
+    }
+    if cfg.objects is not None:
+        kwargs["objects"] = tuple(cfg.objects)
+    exp = ExperimentConfig(**kwargs)
+    _say(
+        log,
+        f"[1/4] simulate: {exp.n_grasps} grasps "
+        f"({len(exp.objects)} objects x {exp.grasps_per_object}), "
+        f"{'fixed' if exp.fixed_objects else 'free'} objects, {cfg.workers} workers",
+    )
+    simulate_to(exp, data_dir, workers=cfg.workers, overwrite=True, progress=progress)
+    return load_dataset(data_dir)
+
+
+def reproduce(
+    cfg: ReproduceConfig,
+    out_dir: str | Path,
+    resume: bool = False,
+    progress: bool = True,
+    log: Callable[[str], None] | None = print,
+) -> dict[str, Any]:
+    """Run the main job into ``out_dir``; returns the evaluation metrics.
+
+    Args:
+        cfg: what to run.
+        out_dir: the output folder (created; an existing one needs ``resume``).
+        resume: reuse what an earlier, interrupted call left in ``out_dir``.
+        progress: progress bars for every stage.
+        log: receives one line per stage (None: silent).
+    """
+    from gripstate.estimators import load_estimator
+    from gripstate.evaluation.pipeline import EvaluationConfig, evaluate
+    from gripstate.training import preset, train
+
+    out = Path(out_dir)
+    if out.exists() and any(out.iterdir()) and not resume:
+        raise ValueError(f"{out}: already exists and is not empty (pass --resume to continue it)")
+    out.mkdir(parents=True, exist_ok=True)
+    record: dict[str, Any] = {
+        "config": cfg.to_dict(),
+        "versions": versions(),
+        "stages": {},
+    }
+    t_all = time.perf_counter()
+
+    def save_record() -> None:
+        atomic_write_text(out / "reproduce.json", json.dumps(record, indent=2, default=str))
+
+    # 1. data
+    t0 = time.perf_counter()
+    dataset = _load_or_simulate(cfg, out, resume, progress, log)
+    ids, objects = dataset.grasp_ids, dataset.grasp_objects()
+    record["stages"]["data"] = {
+        "seconds": round(time.perf_counter() - t0, 2),
+        "source": str(dataset.source),
+        "grasps": len(ids),
+        "rows": len(dataset.frame),
+    }
+    save_record()
+
+    # 2. split (whole grasps, seeded)
+    train_ids, test_ids = split_grasps(
+        ids, [objects[g] for g in ids], cfg.test_fraction, cfg.seed, cfg.split_by_object
+    )
+    split = {
+        "seed": cfg.seed,
+        "test_fraction": cfg.test_fraction,
+        "by_object": cfg.split_by_object,
+        "train": train_ids,
+        "test": test_ids,
+    }
+    atomic_write_text(out / "split.json", json.dumps(split, indent=2))
+    _say(log, f"[2/4] split: {len(train_ids)} training grasps, {len(test_ids)} test grasps")
+
+    # 3. networks (optionally tune the entire-hand network first)
+    configs = {m: preset(m, epochs=cfg.epochs, seed=cfg.seed) for m in cfg.models}
+    if cfg.tune_trials:
+        from gripstate.training.config import RunConfig
+        from gripstate.training.tune import TuneConfig, tune
+
+        t0 = time.perf_counter()
+        _say(log, f"[3/4] tune: {cfg.tune_trials} trials of the entire-hand network")
+        best = tune(
+            dataset,
+            TuneConfig(
+                model="entire-hand", trials=cfg.tune_trials, epochs=cfg.tune_epochs, seed=cfg.seed
+            ),
+            out / "tune",
+            train_grasps=train_ids,
+            progress=progress,
+        )
+        tuned = RunConfig.from_dict(best["config"])
+        configs["entire-hand-tuned"] = tuned.replace(
+            epochs=cfg.epochs or preset("entire-hand").train.epochs
+        )
+        record["stages"]["tune"] = {"seconds": round(time.perf_counter() - t0, 2), "best": best}
+        save_record()
+    runs: dict[str, Path] = {}
+    record["stages"]["train"] = {}
+    for k, (name, rc) in enumerate(configs.items(), 1):
+        t0 = time.perf_counter()
+        _say(log, f"[3/4] train {k}/{len(configs)}: {name} ({rc.train.epochs} epochs)")
+        runs[name] = train(
+            dataset,
+            dataclasses.replace(rc, name=name),
+            out / "runs" / name,
+            train_grasps=train_ids,
+            test_grasps=test_ids,
+            progress=progress,
+            resume=resume,
+        )
+        record["stages"]["train"][name] = {
+            "seconds": round(time.perf_counter() - t0, 2),
+            "run": str(runs[name]),
+        }
+        save_record()
+
+    # 4. evaluation and report
+    t0 = time.perf_counter()
+    _say(log, f"[4/4] evaluate on {len(test_ids)} test grasps and write the report")
+    estimators = {
+        "openloop": load_estimator("openloop", dataset.hand),
+        "analytical": load_estimator("analytical", dataset.hand),
+    }
+    estimators.update({name: load_estimator(path, dataset.hand) for name, path in runs.items()})
+    metrics = evaluate(
+        estimators,
+        dataset,
+        grasps=test_ids,
+        out_dir=out / "report",
+        config=EvaluationConfig(
+            n_bootstrap=cfg.n_bootstrap,
+            seed=cfg.seed,
+            title="gripstate: the seed paper's experiment reproduced",
+        ),
+        provenance={"split_file": str(out / "split.json"), **split},
+        progress=progress,
+    )
+    record["stages"]["evaluate"] = {
+        "seconds": round(time.perf_counter() - t0, 2),
+        "report": str(out / "report" / "report.html"),
+    }
+    record["seconds"] = round(time.perf_counter() - t_all, 2)
+    save_record()
+    _say(log, f"done in {record['seconds']:.0f} s: {out / 'report' / 'report.html'}")
+    return metrics

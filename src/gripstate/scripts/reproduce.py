@@ -1,0 +1,64 @@
+"""``gripstate reproduce``: the seed paper's experiment end to end (the main job)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from gripstate.scripts._common import console, user_errors
+
+
+def reproduce(
+    out: Path = typer.Option(..., "--out", help="Output folder (data, runs, report)."),
+    quick: bool = typer.Option(False, "--quick", help="Smoke run of about a minute."),
+    data: Path | None = typer.Option(
+        None, "--data", help="Your own dataset (folder, .parquet or .csv) instead of simulating."
+    ),
+    grasps_per_object: int = typer.Option(3, help="Simulated grasps per object."),
+    fixed_objects: bool = typer.Option(False, help="Weld simulated objects in place."),
+    seed: int = typer.Option(0, help="Seed of simulation, split and training."),
+    models: str = typer.Option(
+        "equal-finger,entire-hand,gripstate", help="Comma-separated network presets to train."
+    ),
+    epochs: int | None = typer.Option(None, help="Epochs per network (default: 1000)."),
+    tune_trials: int = typer.Option(0, "--tune", help="Optuna trials before training (0: none)."),
+    split_by_object: bool = typer.Option(False, help="Test on objects unseen in training."),
+    workers: int = typer.Option(2, help="Simulation worker processes."),
+    resume: bool = typer.Option(False, help="Continue an interrupted job in --out."),
+    no_progress: bool = typer.Option(False, "--no-progress", help="No progress bars."),
+) -> None:
+    """Simulate the experiment, train every estimator, evaluate and write the report."""
+    from gripstate.reproduce import ReproduceConfig
+    from gripstate.reproduce import reproduce as run
+
+    with user_errors():
+        kwargs = dict(
+            data=None if data is None else str(data),
+            grasps_per_object=grasps_per_object,
+            fixed_objects=fixed_objects,
+            seed=seed,
+            models=tuple(m.strip() for m in models.split(",") if m.strip()),
+            epochs=epochs,
+            tune_trials=tune_trials,
+            split_by_object=split_by_object,
+            workers=workers,
+        )
+        if quick:
+            kwargs = {k: v for k, v in kwargs.items() if k != "epochs" or v is not None}
+            if grasps_per_object == 3:
+                kwargs.pop("grasps_per_object")
+            cfg = ReproduceConfig.quick(**kwargs)
+        else:
+            cfg = ReproduceConfig(**kwargs)
+        run(
+            cfg,
+            out,
+            resume=resume,
+            progress=not no_progress,
+            log=lambda line: console.print(f"[bold cyan]{line}[/]", highlight=False),
+        )
+
+
+def register(app: typer.Typer) -> None:
+    app.command()(reproduce)

@@ -300,12 +300,17 @@ def calibrate_offsets(
                 parent = [fused[t] @ rot_z(-offsets[t]) for t in seen]
         for t, a in offsets.items():
             per_frame.setdefault(t, []).append(a)
-    missing = sorted(set(specs) - per_frame.keys())
+    missing = set(specs) - per_frame.keys()
     if missing:
-        why = "never seen" if unseen & set(missing) else "seen without their parent link"
+        never = sorted(missing & unseen)
+        orphan = sorted(missing - unseen)
+        parts = [
+            f"tags {never} never seen" if never else "",
+            f"tags {orphan} seen without their parent link (or a palm tag)" if orphan else "",
+        ]
         raise ValueError(
-            f"calibration at the known pose: tags {missing} {why} in {len(frames)} frame(s); "
-            "every tag and a palm tag must be visible at the known pose"
+            f"calibration at the known pose: {'; '.join(p for p in parts if p)} in "
+            f"{len(frames)} frame(s); every tag and a palm tag must be visible at the known pose"
         )
     offsets_deg = {t: math.degrees(_circular_mean(v)) for t, v in per_frame.items()}
     return layout.with_offsets(

@@ -1,0 +1,143 @@
+"""The simulated experiment: dataset contract, provenance, determinism, objects that move."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from gripstate.cli import app
+from gripstate.dataset import load_dataset
+from gripstate.hand import ROBOTIQ_3F
+from gripstate.sim.experiment import ExperimentConfig, simulate
+from gripstate.sim.objects import object_names
+
+# every category, soft and stiff (a subset keeps the tests fast)
+SUBSET = (
+    "water_bottle",
+    "squeeze_bottle",
+    "paperback",
+    "power_drill",
+    "wooden_block",
+    "foam_block",
+    "rubber_ball",
+    "baseball",
+    "soda_can",
+    "mug",
+)
+
+
+@pytest.fixture(scope="module")
+def free():
+    return simulate(
+        ExperimentConfig(objects=SUBSET, grasps_per_object=1, seed=7), workers=2, progress=False
+    )
+
+
+@pytest.fixture(scope="module")
+def fixed():
+    cfg = ExperimentConfig(objects=SUBSET, grasps_per_object=1, seed=7, fixed_objects=True)
+    return simulate(cfg, workers=2, progress=False)
+
+
+def test_dataset_follows_the_contract_and_stores_provenance(free, tmp_path):
+    from gripstate.dataset import write_dataset
+
+    path = write_dataset(free.frame, tmp_path / "ds", free.metadata)
+    ds = load_dataset(path)  # validates every row
+    assert ds.grasp_ids == [f"{o}-1" for o in SUBSET]
+    assert ds.metadata.sensor_rate_hz == 50.0 and ds.metadata.ground_truth_rate_hz == 30.0
+    prov = ds.metadata.provenance
+    assert prov["seed"] == 7
+    assert ExperimentConfig.from_dict(prov["config"]) == ExperimentConfig(
+        objects=SUBSET, grasps_per_object=1, seed=7
+    )
+    assert len(prov["model"]["fingers"]) == ROBOTIQ_3F.n_fingers
+    assert {"mass_kg", "friction", "pos_m", "scale"} <= set(prov["grasps"][0]["object"])
+    assert prov["versions"]["mujoco"] != "absent"
+    assert prov["summary"]["mujoco_warnings"] == 0
+    for seq in ds.sequences():
+        dt = np.diff(seq.t)
+        np.testing.assert_allclose(dt, 0.02, atol=1e-9)  # 50 Hz rows
+        assert 50 <= len(seq.t) <= 400
+        assert np.all(seq.g[0] == ROBOTIQ_3F.motor_open)  # starts fully open
+        assert np.all(seq.c[0] == 0)  # zeroed at the start
+        assert np.all(np.diff(seq.g, axis=0) >= -1)  # closing only
+
+
+def test_free_objects_move_and_fixed_ones_do_not(free, fixed):
+    moved = [
+        g["object_moved_mm"] > 3 or g["object_turned_deg"] > 3
+        for g in free.metadata.provenance["grasps"]
+    ]
+    assert np.mean(moved) >= 0.5
+    for g in fixed.metadata.provenance["grasps"]:
+        assert g["object_moved_mm"] == 0 and g["object_turned_deg"] == 0
+
+
+def test_fingers_do_not_behave_alike(free):
+    b = free.batch()
+    q = b.q  # (N, T, F, J)
+    diff = np.nanmean(np.abs(q[:, :, 1] - q[:, :, 2]))  # B and C side by side
+    assert diff > np.radians(0.5)
+
+
+def test_analytical_estimator_is_worse_with_free_objects(free, fixed):
+    from gripstate.estimators import load_estimator
+
+    def err(ds):
+        b = ds.batch()
+        return {
+            name: float(np.nanmean(np.abs(load_estimator(name, ROBOTIQ_3F).predict(b) - b.q)))
+            for name in ("openloop", "analytical")
+        }
+
+    e_free, e_fixed = err(free), err(fixed)
+    print(
+        f"\nanalytical mean error: fixed {e_fixed['analytical']:.3f} rad, "
+        f"free {e_free['analytical']:.3f} rad; open loop fixed {e_fixed['openloop']:.3f}, "
+        f"free {e_free['openloop']:.3f}"
+    )
+    assert e_free["analytical"] > 1.2 * e_fixed["analytical"]
+    assert e_fixed["analytical"] < e_fixed["openloop"]
+
+
+def test_same_seed_same_data_whatever_the_workers(free):
+    one = simulate(
+        ExperimentConfig(objects=SUBSET[:3], grasps_per_object=1, seed=7), workers=1, progress=False
+    )
+    sub = free.frame[free.frame["grasp"].isin(one.grasp_ids)].reset_index(drop=True)
+    pd.testing.assert_frame_equal(one.frame, sub)
+    other = simulate(
+        ExperimentConfig(objects=SUBSET[:1], grasps_per_object=1, seed=8), progress=False
+    )
+    first = one.frame[one.frame["grasp"] == other.grasp_ids[0]]
+    assert len(first) != len(other.frame) or not np.allclose(
+        first[ROBOTIQ_3F.c_columns].to_numpy(), other.frame[ROBOTIQ_3F.c_columns].to_numpy()
+    )
+
+
+def test_config_validation_and_round_trip():
+    cfg = ExperimentConfig(grasps_per_object=2, seed=3, fixed_objects=True)
+    assert ExperimentConfig.from_dict(cfg.to_dict()) == cfg
+    assert cfg.n_grasps == 2 * len(object_names()) == 40
+    with pytest.raises(ValueError, match="unknown object 'teapot'"):
+        ExperimentConfig(objects=("teapot",))
+    with pytest.raises(ValueError, match="grasps_per_object"):
+        ExperimentConfig(grasps_per_object=0)
+    with pytest.raises(ValueError, match="unknown fields"):
+        ExperimentConfig.from_dict({"seeds": 1})
+
+
+def test_simulate_command_writes_and_refuses_to_overwrite(tmp_path):
+    out = tmp_path / "sim"
+    args = ["simulate", "--out", str(out), "--objects", "soda_can", "--grasps-per-object", "1"]
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 0, r.output
+    ds = load_dataset(out)
+    assert ds.grasp_ids == ["soda_can-1"]
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 2 and "already exists" in r.output
+    r = CliRunner().invoke(app, ["simulate", "--out", str(tmp_path / "x"), "--objects", "teapot"])
+    assert r.exit_code == 2 and "teapot" in r.output

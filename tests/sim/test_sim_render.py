@@ -1,0 +1,53 @@
+"""Rendering a simulated grasp headless (a subprocess, so MUJOCO_GL is set before mujoco loads)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+from PIL import Image
+
+RENDER = (
+    "from gripstate.cli import app; app(['render', '--out', {out!r}, '--grasp', "
+    "'soda_can-1', '--objects', 'soda_can', '--grasps-per-object', '1', '--fps', '4', "
+    "'--width', '160', '--height', '120'])"
+)
+
+
+def _render(out: str, backend: str) -> subprocess.CompletedProcess:
+    env = {**os.environ, "MUJOCO_GL": backend, "PYOPENGL_PLATFORM": backend}
+    return subprocess.run(
+        [sys.executable, "-c", RENDER.format(out=out)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+@pytest.fixture(scope="module")
+def backend(tmp_path_factory) -> str:
+    errors = []
+    for b in ("egl", "osmesa"):
+        r = _render(str(tmp_path_factory.mktemp("probe") / "probe.png"), b)
+        if r.returncode == 0:
+            return b
+        errors.append(f"{b}: {r.stderr.strip().splitlines()[-1:]}")
+    pytest.skip(f"no headless OpenGL (install libegl1 or libosmesa6): {errors}")
+
+
+def test_render_gif_and_png_frames(tmp_path, backend):
+    gif = tmp_path / "grasp.gif"
+    r = _render(str(gif), backend)
+    assert r.returncode == 0, r.stderr
+    img = Image.open(gif)
+    assert img.size == (160, 120)
+    assert img.n_frames > 10  # a few seconds at 4 fps
+    frames = tmp_path / "frames"
+    assert _render(str(frames), backend).returncode == 0
+    pngs = sorted(frames.glob("frame_*.png"))
+    assert len(pngs) == img.n_frames
+    first, last = Image.open(pngs[0]), Image.open(pngs[-1])
+    assert first.tobytes() != last.tobytes()  # the fingers moved

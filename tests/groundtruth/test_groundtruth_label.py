@@ -232,3 +232,34 @@ def test_frames_csv_and_video_sources(tmp_path: Path) -> None:
     assert seq.fps == pytest.approx(30.0) and len(times) == 4
     assert times[-1] == pytest.approx(3 / 30)
     assert math.isclose(discover_frames(vids / "g1.avi", ["g1"], fps=10)["g1"].fps, 10.0)
+
+
+def test_tags_calibrate_command_finds_the_offsets(  # type: ignore[no-untyped-def]
+    recording, rig: Rig, calibrated_layout: TagLayout
+) -> None:
+    root = recording["root"]
+    rng = np.random.default_rng(3)
+    folders = [root / "known1", root / "known2"]
+    for folder, img in zip(folders, rig.images(rig.known_pose(), rng), strict=True):
+        folder.mkdir()
+        cv2.imwrite(str(folder / "known.png"), img)
+    bare = save_layout(rig.layout, root / "uncalibrated.json")
+    out = root / "calibrated.json"
+    res = CliRunner().invoke(app, [
+        "tags", "calibrate", "--frames", str(folders[0]), "--frames2", str(folders[1]),
+        "--camera", str(recording["cameras"][0]), "--camera2", str(recording["cameras"][1]),
+        "--tags", str(bare), "--pose-deg", "3,0,-3", "--out", str(out),
+    ])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    from gripstate.groundtruth.apriltag import load_layout
+
+    got = {t.id: t.offset_deg for t in load_layout(out, rig.hand).tags}
+    want = {t.id: t.offset_deg for t in calibrated_layout.tags}
+    for i in want:
+        assert math.remainder(got[i] - want[i], 360) == pytest.approx(0.0, abs=0.3)
+    bad = CliRunner().invoke(app, [
+        "tags", "calibrate", "--frames", str(folders[0]), "--camera",
+        str(recording["cameras"][0]), "--tags", str(bare), "--pose-deg", "3,0", "--out",
+        str(root / "x.json"),
+    ])  # fmt: skip
+    assert bad.exit_code == 2 and "expected 3 angles" in bad.output

@@ -466,7 +466,8 @@ def _refine_once(gray: np.ndarray, c: np.ndarray) -> np.ndarray | None:
         _, vecs = np.linalg.eigh(cov)  # ascending: vecs[..., 1] = line direction
         normal = vecs[..., 0]
         res = np.abs(np.einsum("spi,si->sp", e, normal))
-        mad = np.nanmedian(np.where(w > 0, res, np.nan), axis=1) + 1e-3
+        srt = np.sort(np.where(w > 0, res, np.inf), axis=1)  # median of the kept residuals
+        mad = srt[np.arange(4), (np.count_nonzero(w, axis=1) - 1) // 2] + 1e-3
         w = w * (res < 4 * 1.4826 * mad[:, None])
     direction = vecs[..., 1]
     out = np.empty((4, 2))

@@ -291,7 +291,11 @@ def _find_board(img: np.ndarray, board: BoardSpec) -> tuple[np.ndarray, np.ndarr
     if board.kind == "chessboard":
         size = (board.cols - 1, board.rows - 1)
         ok, corners = cv2.findChessboardCorners(
-            img, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+            img,
+            size,
+            flags=cv2.CALIB_CB_ADAPTIVE_THRESH
+            | cv2.CALIB_CB_NORMALIZE_IMAGE
+            | cv2.CALIB_CB_FAST_CHECK,
         )
         if not ok:
             return None

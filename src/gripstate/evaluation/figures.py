@@ -363,6 +363,7 @@ def object_errors(
             label=name,
         )
     ax.set_yticks(y, objects, fontsize=8)
+    ax.set_ylim(-0.6, n_o - 0.4)
     ax.set_xlabel(xlabel)
     ax.grid(axis="x", alpha=0.3)
     sec = ax.secondary_xaxis("top", functions=(np.degrees, np.radians))

@@ -440,14 +440,20 @@ def _hz(x: Any) -> str:
 
 def _describe(desc: Mapping[str, Any], limit: int = 14) -> str:
     """Scalar settings of an estimator's description (one level of nesting), as ``k=v``."""
+
+    def show(v: Any) -> str:
+        return f"{v:.4g}" if isinstance(v, float) else str(v)
+
     flat: list[str] = []
     for k, v in desc.items():
         if k in ("name", "kind"):
             continue
         if isinstance(v, Mapping):
-            flat += [f"{k}.{kk}={vv}" for kk, vv in v.items() if isinstance(vv, str | int | float)]
+            flat += [
+                f"{k}.{kk}={show(vv)}" for kk, vv in v.items() if isinstance(vv, str | int | float)
+            ]
         elif isinstance(v, str | int | float | bool) or v is None:
-            flat.append(f"{k}={v}")
+            flat.append(f"{k}={show(v)}")
     more = f" (+{len(flat) - limit} more in metrics.json)" if len(flat) > limit else ""
     return ("`" + ", ".join(flat[:limit]) + "`" + more) if flat else "(no settings)"
 

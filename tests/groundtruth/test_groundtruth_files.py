@@ -250,3 +250,32 @@ def test_tags_init_and_render_write_detectable_printable_tags(tmp_path: Path) ->
         dpi = Image.open(f).info["dpi"][0]
         black_mm = (img.shape[0] * 8 / 10) / dpi * 25.4
         assert math.isclose(black_mm, layout.size_of(t.id) * 1000, abs_tol=25.4 / dpi * 8)
+
+
+def test_charuco_calibration_recovers_the_focal_length(tmp_path: Path) -> None:
+    spec = BoardSpec("charuco", cols=7, rows=5, square_m=0.03, marker_m=0.022)
+    board = cv2.aruco.CharucoBoard(
+        (7, 5), 0.03, 0.022, cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50)
+    )
+    px, margin = 60, 20
+    tex = board.generateImage((7 * px + 2 * margin, 5 * px + 2 * margin), marginSize=margin)
+    h, w = tex.shape
+    src = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]])
+    obj = np.hstack([(src - margin + 0.5) / px * 0.03, np.zeros((4, 1))])  # board: y down
+    true = look_at_camera((0, 0, 0.6), image_size=(640, 480), focal_px=650.0)
+    rng = np.random.default_rng(1)
+    for k in range(5):
+        rvec = np.array([rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), rng.uniform(-0.3, 0.3)])
+        tvec = np.array(
+            [rng.uniform(-0.12, -0.08), rng.uniform(-0.08, -0.05), rng.uniform(0.4, 0.5)]
+        )
+        dst, _ = cv2.projectPoints(obj, rvec, tvec, true.K, true.dist)
+        H = cv2.getPerspectiveTransform(
+            src.astype(np.float32), dst.reshape(4, 2).astype(np.float32)
+        )
+        img = cv2.warpPerspective(tex, H, true.image_size, borderValue=90)
+        cv2.imwrite(str(tmp_path / f"view{k}.png"), img)
+    cam = calibrate_from_images(tmp_path, spec)
+    assert len(cam.provenance["views_used"]) == 5
+    assert cam.K[0, 0] == pytest.approx(650.0, rel=0.02)
+    assert cam.rms_reprojection_px < 0.5

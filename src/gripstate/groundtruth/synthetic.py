@@ -224,11 +224,19 @@ def random_pose_deg(hand: Hand, rng: np.random.Generator) -> np.ndarray:
     return lo + (hi - lo) * rng.random(lo.shape)
 
 
-def accuracy_study(n_poses: int = 40, seed: int = 0) -> dict[str, float]:
+def accuracy_study(
+    n_poses: int = 40,
+    seed: int = 0,
+    tag_size_m: float = 0.016,
+    noise_std: float = 2.0,
+    distance_m: float = 0.5,
+) -> dict[str, float]:
     """Joint-angle errors (deg) over random poses: camera 1 alone, camera 2 alone, fused.
 
-    Offsets are calibrated from one rendered known pose (all zero), then ``n_poses`` random
-    poses inside the joint limits are rendered through both rig cameras and labelled.
+    Tags are stuck on at random offsets (+-40 deg); offsets are calibrated from one rendered
+    known pose (all zero), then ``n_poses`` random poses inside the joint limits are rendered
+    through both rig cameras (1280x720, f = 1000 px, ``distance_m`` away, +-25 deg to the side,
+    image noise ``noise_std`` grey levels) and labelled.
     Returns RMS and max absolute error per variant and the fraction of joints observed.
     """
     from gripstate.groundtruth.angles import calibrate_offsets, fused_joint_angles
@@ -237,14 +245,17 @@ def accuracy_study(n_poses: int = 40, seed: int = 0) -> dict[str, float]:
 
     hand = ROBOTIQ_3F
     rng = np.random.default_rng(seed)
-    layout = default_layout(hand)
+    layout = default_layout(hand, tag_size_m)
     true_off = {t.id: float(rng.uniform(-40, 40)) for t in layout.tags}
-    cams = rig_cameras()
+    cams = rig_cameras(distance_m)
     det = make_detector()
 
     def observe(q: np.ndarray) -> list[dict[int, TagObservation]]:
         tags = finger_rig_poses(hand, q, layout, true_off)
-        return [observe_tags(render_tags(tags, c, rng), c, layout, det) for c in cams]
+        return [
+            observe_tags(render_tags(tags, c, rng, noise_std=noise_std), c, layout, det)
+            for c in cams
+        ]
 
     zero = np.zeros((hand.n_fingers, hand.n_joints))
     layout = calibrate_offsets(layout, [observe(zero)], list(cams), zero)
@@ -271,7 +282,13 @@ if __name__ == "__main__":  # pragma: no cover - manual study
     import json
     import time
 
-    t0 = time.perf_counter()
-    res = accuracy_study()
-    res["seconds"] = time.perf_counter() - t0
-    print(json.dumps(res, indent=2))
+    for kw in (
+        {},
+        {"tag_size_m": 0.010},
+        {"noise_std": 6.0},
+        {"distance_m": 0.8},
+    ):
+        t0 = time.perf_counter()
+        res = accuracy_study(**kw)  # type: ignore[arg-type]
+        res = {k: round(v, 4) for k, v in res.items()}
+        print(json.dumps({"settings": kw, **res, "seconds": round(time.perf_counter() - t0, 1)}))

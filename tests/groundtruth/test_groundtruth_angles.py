@@ -177,3 +177,27 @@ def test_ambiguous_pose_is_resolved_by_the_shared_normal(rig: Rig) -> None:
     fixed = resolve_ambiguity(flipped)
     assert np.allclose(fixed[tag].R, o.R)
     assert np.allclose(resolve_ambiguity(obs)[tag].R, o.R)
+
+
+def test_tag_pose_accounts_for_lens_distortion() -> None:
+    import cv2
+
+    from gripstate.groundtruth.apriltag import tag_pose
+    from gripstate.groundtruth.synthetic import look_at_camera
+
+    cam = look_at_camera((0.0, 0.0, 0.5), name="wide")
+    cam.dist = np.array([-0.25, 0.08, 0.0, 0.0, 0.0])  # strong barrel distortion
+    h = 0.008
+    square = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]])
+    R_true = _rot_x(math.radians(20)) @ rot_z(math.radians(35))  # tag -> camera
+    t_true = np.array([0.15, 0.08, 0.45])  # far off-centre, where distortion is large
+    px, _ = cv2.projectPoints(square, cv2.Rodrigues(R_true)[0], t_true, cam.K, cam.dist)
+    o = tag_pose(px.reshape(4, 2), 2 * h, cam)
+    assert o is not None
+    assert math.degrees(float(signed_angle_z(R_true, o.R))) == pytest.approx(0.0, abs=0.01)
+    np.testing.assert_allclose(o.t_m, t_true, atol=1e-5)
+    ignored = Camera(cam.K, np.zeros(5), cam.image_size)
+    wrong = tag_pose(px.reshape(4, 2), 2 * h, ignored)
+    assert abs(math.degrees(float(signed_angle_z(R_true, wrong.R)))) > 0.05 or not np.allclose(
+        wrong.t_m, t_true, atol=1e-3
+    )

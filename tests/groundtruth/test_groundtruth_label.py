@@ -189,6 +189,10 @@ def test_one_camera_is_enough(recording, rig: Rig, calibrated_layout: TagLayout)
     ok = np.isfinite(q).all(axis=1)
     assert ok.sum() >= len(t) - 3
     assert np.max(np.degrees(np.abs(q[ok] - want[ok]))) < 0.5
+    # A two-camera rig whose first camera recorded nothing for this grasp: the same labels.
+    both, report = label_dataset(ds, [{}, src[0]], list(rig.cameras), calibrated_layout)
+    np.testing.assert_allclose(both[rig.hand.q_columns], frame[rig.hand.q_columns])
+    assert report.per_grasp["grasp-00"]["frames_per_camera"] == [0, N_FRAMES]
 
 
 def test_frames_need_times(tmp_path: Path) -> None:

@@ -566,10 +566,11 @@ def label_dataset(
     report = LabelReport()
     periods: list[np.ndarray] = []
     recordings: dict[str, list[tuple[np.ndarray, list[dict[int, TagObservation]]]]] = {}
+    empty: tuple[np.ndarray, list[dict[int, TagObservation]]] = (np.empty(0), [])
     for g in dataset.grasp_ids:
-        if all(g in s for s in sources):
+        if any(g in s for s in sources):  # a camera without frames of this grasp counts as blind
             recordings[g] = [
-                observe_sequence(s[g], cam, layout, detector, on_frame)
+                observe_sequence(s[g], cam, layout, detector, on_frame) if g in s else empty
                 for s, cam in zip(sources, cameras, strict=True)
             ]
     R = None

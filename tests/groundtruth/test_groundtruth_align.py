@@ -7,7 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gripstate.groundtruth.label import align_to_rows, end_at_first_occlusion
+from gripstate.dataset.align import align_to_rows
+from gripstate.groundtruth.label import end_at_first_occlusion
 
 
 @st.composite

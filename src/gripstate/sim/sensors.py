@@ -32,6 +32,8 @@ from typing import Any
 
 import numpy as np
 
+from gripstate.dataset.align import align_to_rows
+
 __all__ = [
     "TaxelParams",
     "CameraParams",
@@ -200,7 +202,8 @@ def camera_ground_truth(
     n = int(math.floor((truth_t[-1] - truth_t[0] - phase) / period)) + 1
     frame_t = truth_t[0] + phase + period * np.arange(n)
     frame_t = frame_t + rng.normal(0.0, p.jitter_s, size=n)
-    frame_t = np.clip(np.sort(frame_t), truth_t[0], truth_t[-1])
+    frame_t = np.unique(np.clip(frame_t, truth_t[0], truth_t[-1]))  # sorted, no repeats
+    n = frame_t.size
     k, f, j = truth_q.shape
     flat = truth_q.reshape(k, f * j)
     frames = np.stack([np.interp(frame_t, truth_t, flat[:, c]) for c in range(f * j)], axis=1)
@@ -215,15 +218,12 @@ def camera_ground_truth(
         occluded_from = float(row_t[-1] * rng.uniform(lo, hi))
         visible_until[occluded] = occluded_from
 
+    # Rows take the linear interpolation of the two frames around them (never a frame further
+    # ahead than that interval, at most two frame periods); NaN outside the frames.
     q = np.full((row_t.size, f, j), np.nan)
     for fi in range(f):
         ok = frame_t < visible_until[fi]
-        ft = frame_t[ok]
-        if ft.size < 2:
-            continue
-        inside = (row_t >= ft[0]) & (row_t <= ft[-1])
-        for ji in range(j):
-            q[inside, fi, ji] = np.interp(row_t[inside], ft, frames[ok, fi, ji])
+        q[:, fi] = align_to_rows(frame_t[ok], frames[ok, fi], row_t, max_gap_s=2.0 * period)
     info = {
         "frames": int(n),
         "phase_s": round(phase, 6),

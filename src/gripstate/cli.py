@@ -23,11 +23,11 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
-for _info in sorted(pkgutil.iter_modules(_scripts.__path__), key=lambda m: m.name):
-    if _info.name.startswith("_"):
-        continue
-    importlib.import_module(f"gripstate.scripts.{_info.name}").register(app)
-
+# Commands are listed in the order data flows; modules not named here come last.
+_ORDER = ("reproduce", "simulate", "dataset", "train", "evaluate", "hardware", "groundtruth")
+_modules = [m.name for m in pkgutil.iter_modules(_scripts.__path__) if not m.name.startswith("_")]
+for _name in sorted(_modules, key=lambda n: (_ORDER.index(n) if n in _ORDER else len(_ORDER), n)):
+    importlib.import_module(f"gripstate.scripts.{_name}").register(app)
 
 def main() -> None:  # pragma: no cover - entry point
     app()

@@ -102,6 +102,12 @@ def test_confidence_interval_of_a_comparison_is_reported():
     assert whole["ci"] == [-0.15, 0.01] and whole["clear"] is False
     end = next(c for c in f1["checks"] if c["text"].startswith("end"))
     assert end["ci"] is None and end["clear"] is None
+    m["estimators"]["net"]["end_minus_whole"] = {"difference": 0.05, "ci": [0.02, 0.08]}
+    f5 = check_findings(m)[4]
+    net = next(c for c in f5["checks"] if c["text"].startswith("net"))
+    assert net["holds"] and net["clear"] is True and "[+0.020, +0.080]" in net["text"]
+    ana = next(c for c in f5["checks"] if c["text"].startswith("ana"))
+    assert ana["ci"] is None
 
 
 def test_paper_table_ii_through_the_findings():

@@ -67,6 +67,8 @@ def test_report_builds_with_table_figures_and_known_numbers(make_synthetic_datas
     status = {f["id"]: f["status"] for f in m["findings"]}
     assert status[1] == "holds" and status[2] == "holds" and status[3] == "holds"
     assert status[5] == "fails"  # a constant offset: end state equals whole motion
+    f5 = next(f for f in m["findings"] if f["id"] == 5)
+    assert all(c["ci"] == pytest.approx([0.0, 0.0], abs=1e-12) for c in f5["checks"])
 
     # files
     saved = json.loads((out / "metrics.json").read_text())

@@ -18,8 +18,9 @@ estimators (open-loop, unknown kinds) are listed with ``counted: False`` and do 
    samples, ranked by motor position, above that of the most open third).
 5. End-state error is larger than whole-motion error (per estimator, overall MAE).
 
-Where ``metrics["comparisons"]`` holds paired bootstrap intervals of the differences, a check
-says whether its interval excludes zero (``clear``); the status rests on the means alone.
+Where the metrics hold paired bootstrap intervals of the differences (``comparisons`` between
+estimators, ``end_minus_whole`` within one), a check says whether its interval excludes zero
+(``clear``); the status rests on the means alone.
 """
 
 from __future__ import annotations
@@ -79,6 +80,10 @@ def infer_kind(name: str, description: Mapping[str, Any] | None = None) -> str:
     return "learned" if "network" in d else "other"
 
 
+def _ci_label(metrics: Mapping[str, Any]) -> str:
+    return f"{float((metrics.get('config') or {}).get('confidence', 0.95)):.0%} CI"
+
+
 def _fmt(x: float) -> str:
     return f"{x:.3f}"
 
@@ -107,7 +112,9 @@ def _less_check(metrics: Mapping[str, Any], part: str, better: str, worse: str) 
         lo, hi = comp["ci"]
         check["ci"] = [lo, hi]
         check["clear"] = bool(hi < 0 or lo > 0)
-        check["text"] += f" (difference {a - b:+.3f} rad, 95% CI [{lo:+.3f}, {hi:+.3f}])"
+        check["text"] += (
+            f" (difference {a - b:+.3f} rad, {_ci_label(metrics)} [{lo:+.3f}, {hi:+.3f}])"
+        )
     return check
 
 
@@ -278,17 +285,23 @@ def check_findings(metrics: Mapping[str, Any]) -> list[dict[str, Any]]:
             continue
         w, e = est[name]["whole_motion"]["overall"], est[name]["end_state"]["overall"]
         holds = e > w
-        checks.append(
-            {
-                "text": f"{name}: end state {_fmt(e)} rad {'>' if holds else '<='} "
-                f"whole motion {_fmt(w)} rad",
-                "holds": bool(holds),
-                "counted": name in paper_like,
-                "numbers": {"end_state": e, "whole_motion": w},
-                "ci": None,
-                "clear": None,
-            }
-        )
+        check = {
+            "text": f"{name}: end state {_fmt(e)} rad {'>' if holds else '<='} "
+            f"whole motion {_fmt(w)} rad",
+            "holds": bool(holds),
+            "counted": name in paper_like,
+            "numbers": {"end_state": e, "whole_motion": w},
+            "ci": None,
+            "clear": None,
+        }
+        d = est[name].get("end_minus_whole") or {}
+        ci = d.get("ci")
+        if ci and None not in ci:
+            check["ci"], check["clear"] = list(ci), bool(ci[0] > 0 or ci[1] < 0)
+            check["text"] += (
+                f" (difference {e - w:+.3f} rad, {_ci_label(metrics)} [{ci[0]:+.3f}, {ci[1]:+.3f}])"
+            )
+        checks.append(check)
     findings.append(
         _finding(
             5,

@@ -255,6 +255,9 @@ def _estimator_metrics(
         "per_object": per_object,
         "by_motor_position": binned,
         "closing_trend": M.closing_trend(batch.g, errors, binned),
+        "end_minus_whole": M.paired_bootstrap_difference(
+            es.sum(1), ec.sum(1), s.sum(1), c.sum(1), cfg.n_bootstrap, cfg.confidence, cfg.seed
+        ),
         "worst_grasps": worst,
         "description": _clean(est.describe()),
     }

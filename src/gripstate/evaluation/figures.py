@@ -143,7 +143,7 @@ def error_boxplots(
         ax.grid(axis="y", alpha=0.3)
         if k == 0:
             ax.set_ylabel("absolute error (rad)")
-        ax.set_ylim(bottom=0)
+    axes[0][0].set_ylim(bottom=0)  # once, after all panels: shared axes autoscale together
     _degree_axis(axes[0][-1])
     fig.suptitle(title, fontsize=11)
     fig.tight_layout()
@@ -157,7 +157,7 @@ def error_vs_motor(
     title: str = "Error against motor position (Fig. 8)",
     dpi: int = 120,
 ) -> Path:
-    """Binned error per joint against the motor position g, one panel per estimator.
+    """Binned error per joint against g, one panel per estimator (each its own y scale).
 
     Args:
         binned: estimator name -> output of :func:`metrics.binned_errors` (``centres``, and
@@ -166,7 +166,7 @@ def error_vs_motor(
     plt = _plt()
     names = list(binned)
     n = max(len(names), 1)
-    fig, axes = plt.subplots(1, n, figsize=(1.2 + 3.2 * n, 3.6), sharey=True, squeeze=False)
+    fig, axes = plt.subplots(1, n, figsize=(1.2 + 3.2 * n, 3.6), squeeze=False)
     for k, (ax, name) in enumerate(zip(axes[0], names, strict=False)):
         b = binned[name]
         x = np.asarray(b["centres"])
@@ -186,10 +186,9 @@ def error_vs_motor(
             ax.set_xlim(b["edges"][0], b["edges"][-1])
         ax.set_xlabel("motor position g (counts)")
         ax.grid(alpha=0.3)
-        ax.set_ylim(bottom=0)
+        ax.set_ylim(bottom=0)  # own scale per panel: the trend with g is the point
         if k == 0:
             ax.set_ylabel("absolute error (rad)")
-    _degree_axis(axes[0][-1])
     handles, labels = axes[0][0].get_legend_handles_labels()
     fig.legend(
         handles,

@@ -84,6 +84,10 @@ def _ci_label(metrics: Mapping[str, Any]) -> str:
     return f"{float((metrics.get('config') or {}).get('confidence', 0.95)):.0%} CI"
 
 
+def _label(key: str) -> str:
+    return key.replace("_", " ")
+
+
 def _fmt(x: float) -> str:
     return f"{x:.3f}"
 
@@ -225,8 +229,8 @@ def check_findings(metrics: Mapping[str, Any]) -> list[dict[str, Any]]:
                 checks.append(
                     {
                         "text": f"{name}, {PART_LABEL[part]}: "
-                        + ", ".join(f"{j} {_fmt(v)}" for j, v in vals.items())
-                        + f" rad (most accurate {lo}, least accurate {hi})",
+                        + ", ".join(f"{_label(j)} {_fmt(v)}" for j, v in vals.items())
+                        + f" rad (most accurate {_label(lo)}, least accurate {_label(hi)})",
                         "holds": bool(holds),
                         "counted": name in paper_like,
                         "numbers": vals,

@@ -98,3 +98,21 @@ def test_sequences_in_order_with_nan_ground_truth(make_synthetic_dataset):
     assert last.q.shape[1:] == (3, 3)
     assert not last.mask[-1, 2].any() and last.mask[-1, 0].all()
     assert np.isfinite(last.g).all()
+
+
+def test_atomic_output_replaces_whole_or_not_at_all(tmp_path):
+    import os
+    import stat
+
+    from gripstate.dataset.io import atomic_output, atomic_write_text
+
+    target = tmp_path / "report.md"
+    atomic_write_text(target, "first")
+    with pytest.raises(RuntimeError), atomic_output(target) as tmp:
+        tmp.write_text("half")
+        raise RuntimeError("interrupted")
+    assert target.read_text() == "first"
+    assert [p.name for p in tmp_path.iterdir()] == ["report.md"]
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE(target.stat().st_mode) == 0o666 & ~mask  # not mkstemp's 0600

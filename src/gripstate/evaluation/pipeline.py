@@ -662,9 +662,7 @@ def evaluate(
             )
             from gripstate.evaluation.report import build_report, write_report
 
-            written = write_report(build_report(result, figures), out, embed=cfg.embed_figures)
-            for path in (out / "per_grasp.csv", out / "metrics.json", *written):
-                path.chmod(0o644)  # atomic writes go through mkstemp (0600)
+            write_report(build_report(result, figures), out, embed=cfg.embed_figures)
         tick("done")
     finally:
         if bar is not None:

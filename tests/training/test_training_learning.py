@@ -16,12 +16,28 @@ from gripstate.training.loop import SplitTensors, choose_buckets, masked_loss
 from gripstate.training.train import prepare
 
 
-@pytest.mark.parametrize("model", ["entire-hand", "equal-finger", "gripstate"])
-def test_training_network_overfits_a_few_sequences(make_synthetic_dataset, model):
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """One torch thread: tiny networks run no faster on more, and two threads on a busy
+    two-core machine slow each other down many times over (OpenMP barriers per time step)."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+@pytest.mark.parametrize(
+    "model, layout",
+    [("entire-hand", "hand"), ("equal-finger", "finger"), ("gripstate", "shared"),
+     ("gripstate", "hand")],
+)  # fmt: skip
+def test_training_network_overfits_a_few_sequences(make_synthetic_dataset, model, layout):
     ds = make_synthetic_dataset(n_grasps=3, seed=1)
     cfg = preset(model, epochs=250, lr=0.01, val_fraction=0.0, eval_every=50)
+    net = dataclasses.replace(cfg.network, layout=layout)
     if model == "equal-finger":  # keep the test fast: the paper's 148 units are not needed
-        cfg = dataclasses.replace(cfg, network=dataclasses.replace(cfg.network, hidden=48))
+        net = dataclasses.replace(net, hidden=48)
+    cfg = dataclasses.replace(cfg, network=net)
     est, fit_t, _, _ = prepare(ds, cfg, ds.grasp_ids, torch.device("cpu"))
     # Error of the untrained network and of the best constant (the target mean), in rad.
     batch = ds.batch()
@@ -164,3 +180,22 @@ def test_training_finger_without_ground_truth_still_feeds_the_entire_hand(
     mean, _, _ = est.model(xt)
     mean[0, batch.lengths[0] - 1, 0].backward()
     assert xt.grad[0, t_end_c:, c_input].abs().sum() > 0
+
+
+def test_training_uncertainty_head_predicts_a_positive_std_in_batch_and_live(
+    make_synthetic_dataset, tmp_path
+):
+    from gripstate.estimators.networks import load_run
+
+    ds = make_synthetic_dataset(n_grasps=4, seed=3)
+    cfg = preset("gripstate", epochs=60, val_fraction=0.0, eval_every=20)
+    cfg = dataclasses.replace(cfg, network=dataclasses.replace(cfg.network, uncertainty=True))
+    est = load_run(train(ds, cfg, tmp_path / "run", progress=False))
+    batch = ds.batch()
+    q, std = est.predict_with_std(batch)
+    assert std is not None and std.shape == q.shape
+    assert np.isnan(std[~batch.valid]).all() and (std[batch.valid] > 0).all()
+    np.testing.assert_array_equal(q, est.predict(batch))
+    stream = est.stream()
+    stream.step(batch.g[0, 0], batch.c[0, 0])
+    np.testing.assert_allclose(stream.last_std, std[0, 0], rtol=1e-4)

@@ -8,12 +8,23 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from safetensors.torch import load_file, save_file
 
 from gripstate.estimators import load_estimator
 from gripstate.estimators.networks import RunError, load_run
 from gripstate.hand import ROBOTIQ_3F, Finger, Hand, Joint
 from gripstate.training import load_config, preset, train
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """One torch thread: tiny networks run no faster on more, and two threads on a busy
+    two-core machine slow each other down many times over (OpenMP barriers per time step)."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
 
 
 def _small(name: str, epochs: int = 20, **train_fields):
@@ -38,13 +49,19 @@ def dataset():
 @pytest.fixture(scope="module")
 def runs(dataset, tmp_path_factory):
     root = tmp_path_factory.mktemp("runs")
-    return {
-        name: train(dataset, _small(name), root / name, progress=False)
-        for name in ("entire-hand", "equal-finger-gru", "gripstate")
-    }
+    cfgs = {name: _small(name) for name in ("entire-hand", "equal-finger-gru", "gripstate")}
+    other = "hand" if cfgs["gripstate"].network.layout == "shared" else "shared"
+    g = cfgs["gripstate"]
+    cfgs["gripstate-other"] = dataclasses.replace(
+        g, name="gripstate-other", network=dataclasses.replace(g.network, layout=other)
+    )
+    return {name: train(dataset, c, root / name, progress=False) for name, c in cfgs.items()}
 
 
-@pytest.mark.parametrize("name", ["entire-hand", "equal-finger-gru", "gripstate"])
+ALL = ["entire-hand", "equal-finger-gru", "gripstate", "gripstate-other"]
+
+
+@pytest.mark.parametrize("name", ALL)
 def test_training_saved_run_reloads_to_identical_predictions(dataset, runs, name):
     run = runs[name]
     for f in (
@@ -70,7 +87,7 @@ def test_training_saved_run_reloads_to_identical_predictions(dataset, runs, name
     assert "torch" in json.loads((run / "versions.json").read_text())
 
 
-@pytest.mark.parametrize("name", ["entire-hand", "equal-finger-gru", "gripstate"])
+@pytest.mark.parametrize("name", ALL)
 def test_training_stream_matches_batch_prediction(dataset, runs, name):
     est = load_run(runs[name])
     batch = dataset.batch()
@@ -206,7 +223,7 @@ def test_training_mismatched_runs_are_clear_errors(runs, tmp_path):
 
 def test_training_config_of_a_run_trains_again(runs):
     cfg = load_config(runs["gripstate"])
-    assert cfg.name == "gripstate" and cfg.network.residual == "analytical"
+    assert cfg.name == "gripstate" and cfg.network == preset("gripstate").network
     assert cfg.train.epochs == 20
 
 

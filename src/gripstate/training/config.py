@@ -169,29 +169,31 @@ def _paper(layout: str, cell: str) -> RunConfig:
 
 
 def _gripstate() -> RunConfig:
-    # gripstate's own design (docs/networks.md): the entire-hand layout, fed with the
-    # analytical estimate, motor velocity and contact history, predicting the correction to
-    # the analytical estimate with an uncertainty per joint, trained with dead-sensor and
-    # contact-noise augmentation and a cosine learning-rate decay.
+    # gripstate's own design (docs/networks.md, with the measurements behind each choice):
+    # one LSTM shared by all fingers like the equal-finger network (three times the data per
+    # weight), but each finger's input also carries the whole hand's features and a one-hot
+    # finger id, so every finger still sees the others like the entire-hand network; inputs
+    # add the motor velocity dg and each sensor's running maximum (contact history); trained
+    # in minibatches of 32 finger sequences (many more optimiser steps per epoch than one full
+    # batch) with a cosine learning-rate decay, for 300 epochs.
     net = NetworkConfig(
-        layout="hand",
+        layout="shared",
         cell="lstm",
-        hidden=96,
+        hidden=64,
         layers=1,
-        head=(128,),
-        features=("g", "c", "dg", "cmax", "analytical"),
-        residual="analytical",
+        head=(64,),
+        features=("g", "c", "dg", "cmax"),
+        residual=None,
         uncertainty=False,
     )
     tr = TrainConfig(
-        epochs=1000,
+        epochs=300,
         lr=0.003,
         weight_decay=1e-5,
         loss="mse",
+        batch_size=32,
         lr_final_fraction=0.05,
         grad_clip=1.0,
-        contact_noise=0.0,
-        sensor_dropout=0.0,
     )
     return RunConfig(name="gripstate", network=net, train=tr)
 

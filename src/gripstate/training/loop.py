@@ -320,8 +320,9 @@ def _epoch(
         x = data.x[idx, :Tb]
         if aug is not None:
             x = aug(x, gen)
-        mean, logvar, _ = model(x)
-        loss = masked_loss(mean, logvar, data.y[idx, :Tb], data.m[idx, :Tb], cfg.loss) / norm
+        mean, logvar, _ = model.forward_members(x)  # (K, B, T, O): each member its own loss
+        K = mean.shape[0]
+        loss = masked_loss(mean, logvar, data.y[idx, :Tb], data.m[idx, :Tb], cfg.loss) / (norm * K)
         loss.backward()
         return float(loss.detach())
 

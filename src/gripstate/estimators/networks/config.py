@@ -7,6 +7,10 @@ input features it reads and what it predicts:
   finger is its own sequence ``(T, D)`` -> ``(T, J)``.
 * ``layout="hand"``: one sequence per grasp with every finger's features side by side (the
   paper's *entire hand*): ``(T, F * D)`` -> ``(T, F * J)``.
+* ``layout="shared"`` (gripstate's): one network shared by all fingers like ``"finger"``, but
+  each finger's sequence also carries the whole hand's features and a one-hot finger id:
+  ``(T, D + F * D + F)`` -> ``(T, J)``. Every finger's data trains the same weights (three
+  times the data per weight of the entire hand), and every finger still sees the others.
 
 Features per finger (``D`` is the sum of their widths, S sensors and J joints per finger):
 ``g`` motor position (1), ``c`` contact readings (S), ``dg`` change of g since the previous
@@ -25,7 +29,7 @@ __all__ = ["NetworkConfig", "FEATURES", "BASE_FEATURES", "CELLS", "LAYOUTS"]
 FEATURES = ("g", "c", "dg", "cmax", "openloop", "analytical")
 BASE_FEATURES = ("openloop", "analytical")  # features that are another estimator's output
 CELLS = ("lstm", "gru")
-LAYOUTS = ("finger", "hand")
+LAYOUTS = ("finger", "hand", "shared")
 
 
 @dataclass(frozen=True)
@@ -33,8 +37,8 @@ class NetworkConfig:
     """Architecture of a recurrent estimator (validated on creation).
 
     Attributes:
-        layout: ``"finger"`` (fingers pooled, one shared network) or ``"hand"`` (all fingers
-            in one input vector).
+        layout: ``"finger"`` (fingers pooled, one shared network), ``"hand"`` (all fingers
+            in one input vector) or ``"shared"`` (pooled, with the hand as context).
         cell: ``"lstm"`` or ``"gru"``.
         hidden: units per recurrent layer.
         layers: recurrent layers.
@@ -45,6 +49,7 @@ class NetworkConfig:
         uncertainty: also predict a log-variance per joint (trained with a Gaussian NLL).
         dropout: dropout between recurrent layers (only with ``layers > 1``).
         analytical_threshold: contact threshold of the analytical estimate feature.
+        ensemble: independently initialised copies of the network, averaged.
     """
 
     layout: str = "hand"
@@ -57,6 +62,7 @@ class NetworkConfig:
     uncertainty: bool = False
     dropout: float = 0.0
     analytical_threshold: float = 0.7
+    ensemble: int = 1
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "head", tuple(int(h) for h in self.head))
@@ -83,6 +89,8 @@ class NetworkConfig:
             raise ValueError(
                 f"network.residual: expected None or one of {BASE_FEATURES}, got {self.residual!r}"
             )
+        if not (isinstance(self.ensemble, int) and self.ensemble >= 1):
+            raise ValueError(f"network.ensemble: expected an integer >= 1, got {self.ensemble!r}")
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"network.dropout: expected a value in [0, 1), got {self.dropout}")
         if not 0.0 <= self.analytical_threshold <= 1.0:

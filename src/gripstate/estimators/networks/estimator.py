@@ -21,6 +21,7 @@ from gripstate.estimators.networks.model import (
     RecurrentNet,
     from_network,
     io_sizes,
+    target_layout,
     to_network,
 )
 from gripstate.hand import Hand
@@ -33,7 +34,10 @@ def input_names(config: NetworkConfig, hand: Hand) -> list[str]:
     per = feature_names(config, hand)
     if config.layout == "finger":
         return per
-    return [f"{f}:{n}" for f in hand.finger_names for n in per]
+    hand_wide = [f"{f}:{n}" for f in hand.finger_names for n in per]
+    if config.layout == "shared":
+        return per + hand_wide + [f"is:{f}" for f in hand.finger_names]
+    return hand_wide
 
 
 def network_arrays(
@@ -54,9 +58,9 @@ def network_arrays(
     q = np.where(batch.mask, batch.q, np.nan)  # (N, T, F, J)
     if config.residual is not None:
         q = q - base[config.residual]
-    y = to_network(q, config.layout)
+    y = to_network(q, target_layout(config.layout))
     valid = batch.valid
-    if config.layout == "finger":
+    if target_layout(config.layout) == "finger":
         valid = np.repeat(valid, F, axis=0)
     return x, y, valid, base
 
@@ -168,7 +172,7 @@ class NetworkStream(Stream):
         est = self.est
         F = est.hand.n_fingers
         feats, base = self.features.step(g, c)  # (F, D)
-        x = feats[:, None, :] if est.config.layout == "finger" else feats.reshape(1, 1, -1)
+        x = to_network(feats[None, None], est.config.layout)  # (B, 1, D_in)
         p = next(est.model.parameters())
         xn = torch.as_tensor(est.norm.x(x), dtype=torch.float32, device=p.device)
         with torch.no_grad():

@@ -5,6 +5,8 @@ Network input ``x (B, T, D_in)`` and output ``y (B, T, O)``:
 
 * layout ``"finger"``: B = N * F (row ``n * F + f``, grasp-major), D_in = D, O = J.
 * layout ``"hand"``:   B = N,                                      D_in = F * D, O = F * J.
+* layout ``"shared"``: B = N * F, D_in = D + F * D + F (own features, the hand's, finger id),
+  O = J.
 
 With ``uncertainty`` the last layer has 2 * O outputs: the mean and the log-variance of each
 (normalised) target.
@@ -27,6 +29,7 @@ __all__ = [
     "to_network",
     "from_network",
     "io_sizes",
+    "target_layout",
 ]
 
 
@@ -36,7 +39,14 @@ def io_sizes(
     """(D_in, O) of the network for a hand with ``n_fingers`` fingers."""
     if config.layout == "finger":
         return d_finger, n_joints
+    if config.layout == "shared":
+        return d_finger + n_fingers * d_finger + n_fingers, n_joints
     return n_fingers * d_finger, n_fingers * n_joints
+
+
+def target_layout(layout: str) -> str:
+    """The layout of the outputs: per finger for ``finger`` and ``shared``, else ``hand``."""
+    return "hand" if layout == "hand" else "finger"
 
 
 def to_network(a: np.ndarray, layout: str) -> np.ndarray:
@@ -44,24 +54,27 @@ def to_network(a: np.ndarray, layout: str) -> np.ndarray:
     N, T, F, K = a.shape
     if layout == "finger":
         return np.moveaxis(a, 2, 1).reshape(N * F, T, K)
+    if layout == "shared":
+        own = np.moveaxis(a, 2, 1).reshape(N * F, T, K)
+        hand = np.repeat(a.reshape(N, T, F * K), F, axis=0)  # row n * F + f -> grasp n
+        ident = np.broadcast_to(np.tile(np.eye(F), (N, 1))[:, None, :], (N * F, T, F))
+        return np.concatenate([own, hand, ident], axis=-1)
     return a.reshape(N, T, F * K)
 
 
 def from_network(y: np.ndarray, layout: str, n_fingers: int) -> np.ndarray:
     """Network layout ``(B, T, O)`` -> per-finger ``(N, T, F, J)``."""
     B, T, n_out = y.shape
-    if layout == "finger":
+    if layout in ("finger", "shared"):
         return np.moveaxis(y.reshape(B // n_fingers, n_fingers, T, n_out), 1, 2)
     return y.reshape(B, T, n_fingers, n_out // n_fingers)
 
 
-class RecurrentNet(nn.Module):
+class _Member(nn.Module):
     """LSTM/GRU layers, then Linear+ReLU layers, then a linear output (nanoGPT-flat)."""
 
     def __init__(self, config: NetworkConfig, n_in: int, n_out: int) -> None:
         super().__init__()
-        self.config = config
-        self.n_in, self.n_out = n_in, n_out
         cell = nn.LSTM if config.cell == "lstm" else nn.GRU
         self.rnn = cell(
             n_in,
@@ -78,16 +91,77 @@ class RecurrentNet(nn.Module):
         self.head = nn.Sequential(*layers)
         self.out = nn.Linear(width, n_out * (2 if config.uncertainty else 1))
 
+    def forward(self, x: torch.Tensor, state: Any = None) -> tuple[torch.Tensor, Any]:
+        h, state = self.rnn(x, state)  # (B, T, H)
+        return self.out(self.head(h)), state  # (B, T, O) or (B, T, 2 O)
+
+
+class RecurrentNet(nn.Module):
+    """The network of a :class:`NetworkConfig`: one member, or an ensemble of ``ensemble``
+    independently initialised members whose outputs are averaged.
+
+    With one member the parameters are ``rnn.*``, ``head.*``, ``out.*`` (the paper's networks);
+    an ensemble has ``members.k.rnn.*`` ... Each member is trained on its own loss (the mean of
+    the members' losses), so they stay diverse; the estimate is their mean, and with
+    ``uncertainty`` the variance is the mean of their variances plus the variance of their
+    means.
+    """
+
+    def __init__(self, config: NetworkConfig, n_in: int, n_out: int) -> None:
+        super().__init__()
+        self.config = config
+        self.n_in, self.n_out = n_in, n_out
+        if config.ensemble == 1:
+            m = _Member(config, n_in, n_out)
+            self.rnn, self.head, self.out = m.rnn, m.head, m.out
+            self._single = True
+        else:
+            self.members = nn.ModuleList(
+                _Member(config, n_in, n_out) for _ in range(config.ensemble)
+            )
+            self._single = False
+
+    def _members(self) -> list[Any]:
+        if self._single:
+            return [None]
+        return list(self.members)
+
+    def _run(self, k: int, x: torch.Tensor, state: Any) -> tuple[torch.Tensor, Any]:
+        if self._single:
+            h, state = self.rnn(x, state)
+            return self.out(self.head(h)), state
+        return self.members[k](x, state)
+
+    def forward_members(
+        self, x: torch.Tensor, state: Any = None
+    ) -> tuple[torch.Tensor, torch.Tensor | None, Any]:
+        """x (B, T, D_in) -> per-member mean (K, B, T, O), log-variance (K, B, T, O) or None,
+        and the recurrent state (a list over members)."""
+        K = len(self._members())
+        states = state if state is not None else [None] * K
+        outs, new = [], []
+        for k in range(K):
+            y, s = self._run(k, x, states[k])
+            outs.append(y)
+            new.append(s)
+        y = torch.stack(outs)  # (K, B, T, O) or (K, B, T, 2 O)
+        if self.config.uncertainty:
+            mean, logvar = y.split(self.n_out, dim=-1)
+            return mean, logvar.clamp(-12.0, 8.0), new
+        return y, None, new
+
     def forward(
         self, x: torch.Tensor, state: Any = None
     ) -> tuple[torch.Tensor, torch.Tensor | None, Any]:
         """x (B, T, D_in) normalised -> mean (B, T, O), log-variance (B, T, O) or None, state."""
-        h, state = self.rnn(x, state)  # (B, T, H)
-        y = self.out(self.head(h))  # (B, T, O) or (B, T, 2 O)
-        if self.config.uncertainty:
-            mean, logvar = y.split(self.n_out, dim=-1)
-            return mean, logvar.clamp(-12.0, 8.0), state
-        return y, None, state
+        mean, logvar, state = self.forward_members(x, state)
+        if mean.shape[0] == 1:
+            return mean[0], None if logvar is None else logvar[0], state
+        mu = mean.mean(0)
+        if logvar is None:
+            return mu, None, state
+        var = torch.exp(logvar).mean(0) + mean.var(0, unbiased=False)
+        return mu, torch.log(var), state
 
 
 @dataclass

@@ -29,6 +29,7 @@ import numpy as np
 
 from gripstate.estimators.networks.config import NetworkConfig
 from gripstate.estimators.networks.estimator import NetworkEstimator, input_names
+from gripstate.estimators.networks.features import feature_names
 from gripstate.estimators.networks.model import Normalisation, RecurrentNet, io_sizes
 from gripstate.hand import Hand, HandError
 
@@ -224,7 +225,7 @@ def load_run(run_dir: str | os.PathLike[str], hand: Hand | None = None) -> Netwo
         raise RunError(str(e)) from None
 
     names = input_names(config, run_hand)
-    d_finger = len(names) if config.layout == "finger" else len(names) // run_hand.n_fingers
+    d_finger = len(feature_names(config, run_hand))
     n_in, n_out = io_sizes(config, run_hand.n_fingers, d_finger, run_hand.n_joints)
     declared = (cfg.get("inputs") or {}).get("size")
     if declared is not None and declared != n_in:

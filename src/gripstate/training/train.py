@@ -324,10 +324,11 @@ def _plot(path: Path, history: dict[str, list], title: str) -> None:
     for a in ax:
         a.grid(alpha=0.3)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=110)
+    from gripstate.dataset.io import atomic_output
+
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
-    tmp.replace(path)
 
 
 class _Progress:

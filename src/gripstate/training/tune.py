@@ -219,7 +219,8 @@ def tune(
         ).to_dict()
     write_json(out / "best.json", {**result, "tune": dataclasses.asdict(tc) | {"storage": None}})
     frame = study.trials_dataframe()
-    tmp = out / ".trials.csv.tmp"
-    frame.to_csv(tmp, index=False)
-    tmp.replace(out / "trials.csv")
+    from gripstate.dataset.io import atomic_output
+
+    with atomic_output(out / "trials.csv") as tmp:
+        frame.to_csv(tmp, index=False)
     return result

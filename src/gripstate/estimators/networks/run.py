@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -69,15 +68,11 @@ def versions() -> dict[str, str]:
 
 
 def _atomic(path: Path, write) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Write through a temporary file beside ``path`` (normal permissions), then rename."""
+    from gripstate.dataset.io import atomic_output
+
+    with atomic_output(path) as tmp:
+        write(str(tmp))
 
 
 def write_json(path: str | os.PathLike[str], obj: Any) -> None:

@@ -175,16 +175,18 @@ def _gripstate() -> RunConfig:
     # finger id, so every finger still sees the others like the entire-hand network; inputs
     # add the motor velocity dg and each sensor's running maximum (contact history); trained
     # in minibatches of 32 finger sequences (many more optimiser steps per epoch than one full
-    # batch) with a cosine learning-rate decay, for 300 epochs.
+    # batch) with a cosine learning-rate decay, for 300 epochs; an ensemble of 4 such networks
+    # (different initial weights, averaged) against the variance of learning from 48 grasps.
     net = NetworkConfig(
         layout="shared",
         cell="lstm",
-        hidden=64,
+        hidden=48,
         layers=1,
         head=(64,),
         features=("g", "c", "dg", "cmax"),
         residual=None,
         uncertainty=False,
+        ensemble=4,
     )
     tr = TrainConfig(
         epochs=300,

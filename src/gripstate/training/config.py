@@ -176,7 +176,8 @@ def _gripstate() -> RunConfig:
     # add the motor velocity dg and each sensor's running maximum (contact history); trained
     # in minibatches of 32 finger sequences (many more optimiser steps per epoch than one full
     # batch) with a cosine learning-rate decay, for 300 epochs; an ensemble of 4 such networks
-    # (different initial weights, averaged) against the variance of learning from 48 grasps.
+    # (different initial weights, averaged) against the variance of learning from 48 grasps;
+    # regularised with weight decay 1e-4, contact noise (0.03) and dead sensors (5 %).
     net = NetworkConfig(
         layout="shared",
         cell="lstm",
@@ -191,11 +192,13 @@ def _gripstate() -> RunConfig:
     tr = TrainConfig(
         epochs=300,
         lr=0.003,
-        weight_decay=1e-5,
+        weight_decay=1e-4,
         loss="mse",
         batch_size=32,
         lr_final_fraction=0.05,
         grad_clip=1.0,
+        contact_noise=0.03,
+        sensor_dropout=0.05,
     )
     return RunConfig(name="gripstate", network=net, train=tr)
 

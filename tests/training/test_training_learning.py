@@ -199,3 +199,19 @@ def test_training_uncertainty_head_predicts_a_positive_std_in_batch_and_live(
     stream = est.stream()
     stream.step(batch.g[0, 0], batch.c[0, 0])
     np.testing.assert_allclose(stream.last_std, std[0, 0], rtol=1e-4)
+
+
+def test_training_bfloat16_autocast_trains_and_keeps_float32_weights(make_synthetic_dataset):
+    ds = make_synthetic_dataset(n_grasps=3, seed=1)
+    cfg = preset("entire-hand", epochs=40, lr=0.01, val_fraction=0.0, precision="bfloat16")
+    est, fit_t, _, _ = prepare(ds, cfg, ds.grasp_ids, torch.device("cpu"))
+    from gripstate.training.loop import FitState, evaluate, fit
+
+    opt = torch.optim.Adam(est.model.parameters(), lr=cfg.train.lr)
+    before = evaluate(est.model, fit_t, "mse")[1]
+    fit(est.model, opt, fit_t, None, cfg.train, FitState(), None, torch.Generator())
+    after = evaluate(est.model, fit_t, "mse")[1]
+    assert after < 0.5 * before
+    assert all(p.dtype == torch.float32 for p in est.model.parameters())
+    with pytest.raises(ValueError, match="train.precision"):
+        preset("entire-hand", precision="float16")

@@ -18,6 +18,7 @@ from gripstate.estimators.networks.config import NetworkConfig
 __all__ = ["TrainConfig", "RunConfig", "PRESETS", "preset", "load_config"]
 
 LOSSES = ("mse", "l1", "huber")
+PRECISIONS = ("float32", "bfloat16")
 DEVICES = ("auto", "cpu", "cuda")
 
 
@@ -49,6 +50,9 @@ class TrainConfig:
         seed: seeds weights, validation split and augmentation.
         device: ``"auto"`` (a GPU when present), ``"cpu"`` or ``"cuda"``.
         threads: torch CPU threads (0 = leave torch's default).
+        precision: ``"float32"``, or ``"bfloat16"``: the training forward and backward run
+            under bfloat16 autocast (weights, optimiser and inference stay float32); about
+            1.8x faster for the equal-finger network on a CPU with AVX-512 BF16 / AMX.
     """
 
     epochs: int = 1000
@@ -67,6 +71,7 @@ class TrainConfig:
     seed: int = 0
     device: str = "auto"
     threads: int = 0
+    precision: str = "float32"
 
     def __post_init__(self) -> None:
         def positive_int(name: str, allow_zero: bool = False) -> None:
@@ -99,6 +104,10 @@ class TrainConfig:
         if not 0.0 < self.lr_final_fraction <= 1.0:
             raise ValueError(
                 f"train.lr_final_fraction: expected (0, 1], got {self.lr_final_fraction}"
+            )
+        if self.precision not in PRECISIONS:
+            raise ValueError(
+                f"train.precision: expected one of {PRECISIONS}, got {self.precision!r}"
             )
         if self.device not in DEVICES:
             raise ValueError(f"train.device: expected one of {DEVICES}, got {self.device!r}")

@@ -315,12 +315,16 @@ def _epoch(
 ) -> float:
     """One epoch; returns the mean training loss per target."""
     aug = augment if augment is not None and augment.active else None
+    bf16 = cfg.precision == "bfloat16"
 
     def run(idx: torch.Tensor, Tb: int, norm: float) -> float:
         x = data.x[idx, :Tb]
         if aug is not None:
             x = aug(x, gen)
-        mean, logvar, _ = model.forward_members(x)  # (K, B, T, O): each member its own loss
+        with torch.autocast(x.device.type, dtype=torch.bfloat16, enabled=bf16):
+            mean, logvar, _ = model.forward_members(x)  # (K, B, T, O): each its own loss
+        mean = mean.float()
+        logvar = None if logvar is None else logvar.float()
         K = mean.shape[0]
         loss = masked_loss(mean, logvar, data.y[idx, :Tb], data.m[idx, :Tb], cfg.loss) / (norm * K)
         loss.backward()

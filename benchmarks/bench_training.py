@@ -18,6 +18,7 @@ epoch costs the same).
 
     python benchmarks/bench_training.py /tmp/sim-default            # the goal: 2 threads
     python benchmarks/bench_training.py DATA --epochs 100 --packed  # quicker look
+    python benchmarks/bench_training.py DATA --precision bfloat16   # gripstate's loop in bf16
 """
 
 from __future__ import annotations
@@ -101,6 +102,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--models", default="entire-hand,equal-finger")
     ap.add_argument("--packed", action="store_true", help="also time pack_padded_sequence")
+    ap.add_argument("--precision", default="float32", help="float32 or bfloat16 (autocast)")
     ap.add_argument("--json", help="write the results to this JSON file")
     args = ap.parse_args()
 
@@ -113,7 +115,7 @@ def main() -> None:
     print(f"float32 matmul 1024^3: {big:.1f} GFLOP/s")
     results = {"threads": args.threads, "matmul_gflops": big, "models": {}}
     for name in args.models.split(","):
-        cfg = preset(name, epochs=args.epochs, device="cpu")
+        cfg = preset(name, epochs=args.epochs, device="cpu", precision=args.precision)
         est, fit_t, val_t, split = prepare(ds, cfg, train_ids, torch.device("cpu"))
         T_pad = int(ds.batch(split["fit"]).lengths.max())
         B = fit_t.x.shape[0]

@@ -58,7 +58,7 @@ def synthetic_frame(
     return out
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def make_synthetic_dataset() -> Callable[..., Dataset]:
     """Factory fixture: ``make_synthetic_dataset(n_grasps=6, seed=0) -> Dataset``."""
 

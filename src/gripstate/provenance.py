@@ -5,8 +5,12 @@ from __future__ import annotations
 import platform
 import sys
 from importlib import metadata
+from pathlib import Path
+from typing import Any
 
-__all__ = ["versions"]
+import numpy as np
+
+__all__ = ["versions", "json_default"]
 
 _PACKAGES = ("gripstate", "numpy", "pandas", "pyarrow", "mujoco", "torch", "optuna", "matplotlib")
 
@@ -20,3 +24,14 @@ def versions(packages: tuple[str, ...] = _PACKAGES) -> dict[str, str]:
         except metadata.PackageNotFoundError:
             out[name] = "absent"
     return out
+
+
+def json_default(o: Any) -> Any:
+    """``json.dumps(default=...)`` for what artifacts hold besides plain JSON: NumPy, paths."""
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")

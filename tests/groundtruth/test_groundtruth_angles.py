@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import Rig
+from groundtruth_rig import Rig
 
 from gripstate.groundtruth.angles import (
     average_rotations,

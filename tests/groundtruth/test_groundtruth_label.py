@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import Rig
+from groundtruth_rig import Rig
 from typer.testing import CliRunner
 
 from gripstate.cli import app

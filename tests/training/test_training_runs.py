@@ -35,15 +35,8 @@ def _small(name: str, epochs: int = 20, **train_fields):
 
 
 @pytest.fixture(scope="module")
-def dataset():
-    import sys
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from conftest import synthetic_frame
-
-    from gripstate.dataset import Dataset, DatasetMetadata
-
-    return Dataset(synthetic_frame(6, 3), DatasetMetadata(), "<synthetic>")
+def dataset(make_synthetic_dataset):
+    return make_synthetic_dataset(n_grasps=6, seed=3)
 
 
 @pytest.fixture(scope="module")

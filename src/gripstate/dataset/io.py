@@ -23,7 +23,6 @@ import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -40,6 +39,7 @@ from gripstate.dataset.schema import (
 from gripstate.dataset.sequences import GraspSequence, SequenceBatch, sequences_from_frame
 from gripstate.dataset.validate import Issue, validate_frame
 from gripstate.hand import Hand
+from gripstate.provenance import json_default
 
 __all__ = [
     "Dataset",
@@ -305,7 +305,7 @@ def write_dataset(
         if issues:
             _raise(issues, f"refusing to write {path}")
     frame = _normalise_for_write(frame, metadata.hand)
-    meta_json = json.dumps(metadata.to_dict(), indent=2, default=_json_default)
+    meta_json = json.dumps(metadata.to_dict(), indent=2, default=json_default)
     path.parent.mkdir(parents=True, exist_ok=True)
 
     if path.suffix in (".parquet", ".csv"):
@@ -344,13 +344,3 @@ def _write_parquet(frame: pd.DataFrame, path: Path, meta_json: str) -> None:
     schema_meta = dict(table.schema.metadata or {})
     schema_meta[PARQUET_METADATA_KEY] = meta_json.encode()
     pq.write_table(table.replace_schema_metadata(schema_meta), path, compression="zstd")
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")

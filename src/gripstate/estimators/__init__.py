@@ -33,7 +33,7 @@ def load_estimator(spec: str | Path, hand: Hand = ROBOTIQ_3F) -> Estimator:
         spec: ``"openloop"``, ``"analytical"``, ``"analytical:<threshold>"``, or a path to a
             run folder written by ``gripstate train``.
         hand: the hand of the data (built-in estimators); a run folder carries its own and
-            is checked against it.
+            is checked against it (other fingers, joints or sensors are an error).
     Raises:
         ValueError: unknown name, or a path that does not exist.
     """
@@ -54,13 +54,7 @@ def load_estimator(spec: str | Path, hand: Hand = ROBOTIQ_3F) -> Estimator:
     if path.is_dir():
         from gripstate.estimators.networks import load_run
 
-        est = load_run(path)
-        if est.hand.finger_names != hand.finger_names:
-            raise ValueError(
-                f"{path}: the run was trained for hand {est.hand.name!r} with fingers "
-                f"{list(est.hand.finger_names)}, the data has {list(hand.finger_names)}"
-            )
-        return est
+        return load_run(path, hand=hand)  # checks the run's hand against the data's
     raise ValueError(
         f"estimator {text!r}: expected one of {list(BUILTIN_ESTIMATORS)} or a run folder "
         "(no such folder)"

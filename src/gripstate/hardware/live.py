@@ -40,6 +40,7 @@ import pandas as pd
 from gripstate.dataset.schema import DEFAULT_UNITS, DatasetMetadata
 from gripstate.estimators.base import Estimator
 from gripstate.hand import Hand
+from gripstate.provenance import versions as _versions
 
 __all__ = [
     "GripperSource",
@@ -281,15 +282,7 @@ class LiveRecorder:
 
 def versions() -> dict[str, str]:
     """Versions of what a live session depends on (stored in recordings)."""
-    import importlib.metadata as md
-
-    out = {}
-    for pkg in ("gripstate", "numpy", "pandas", "pymodbus", "pyserial"):
-        try:
-            out[pkg] = md.version(pkg)
-        except md.PackageNotFoundError:
-            out[pkg] = "not installed"
-    return out
+    return _versions(("gripstate", "numpy", "pandas", "pymodbus", "pyserial"))
 
 
 def run_live(

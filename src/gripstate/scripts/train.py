@@ -84,7 +84,9 @@ def train(
 
 
 def predict(
-    run_dir: Path = typer.Argument(..., help="Run folder written by gripstate train."),
+    run_dir: Path = typer.Argument(
+        ..., help="Run folder written by gripstate train, or openloop / analytical[:threshold]."
+    ),
     dataset: Path = typer.Argument(..., help="Dataset folder, .parquet or .csv file."),
     out: Path = typer.Option(..., "--out", "-o", help="Where to write the predictions."),
     grasps: str = typer.Option(
@@ -94,14 +96,16 @@ def predict(
 ) -> None:
     """Predict joint angles for DATASET; writes a dataset whose q columns are predictions."""
     from gripstate.dataset import DatasetMetadata, load_dataset, write_dataset
+    from gripstate.estimators import load_estimator
     from gripstate.estimators.base import predictions_frame
-    from gripstate.estimators.networks import load_run
     from gripstate.provenance import versions
 
     with user_errors():
         ds = load_dataset(dataset)
-        est = load_run(run_dir, hand=ds.hand)
+        est = load_estimator(str(run_dir), ds.hand)
         if grasps != "all":
+            if not run_dir.is_dir():
+                raise ValueError(f"--grasps {grasps}: only a run folder has a split.json")
             split = json.loads((run_dir / "split.json").read_text())
             if grasps not in ("test", "train"):
                 raise ValueError(f"--grasps: expected all, test or train, got {grasps!r}")

@@ -24,13 +24,12 @@ import os
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from gripstate.estimators.networks.config import NetworkConfig
 from gripstate.estimators.networks.estimator import NetworkEstimator, input_names
 from gripstate.estimators.networks.features import feature_names
 from gripstate.estimators.networks.model import Normalisation, RecurrentNet, io_sizes
 from gripstate.hand import Hand, HandError
+from gripstate.provenance import json_default, versions
 
 __all__ = [
     "RUN_FORMAT",
@@ -60,13 +59,6 @@ class RunError(ValueError):
     """A run folder is missing, incomplete, corrupt, or does not fit the data."""
 
 
-def versions() -> dict[str, str]:
-    """Versions of what made an artifact (gripstate, torch, numpy, Python ...)."""
-    from gripstate.provenance import versions as _versions
-
-    return _versions()
-
-
 def _atomic(path: Path, write) -> None:
     """Write through a temporary file beside ``path`` (normal permissions), then rename."""
     from gripstate.dataset.io import atomic_output
@@ -77,7 +69,7 @@ def _atomic(path: Path, write) -> None:
 
 def write_json(path: str | os.PathLike[str], obj: Any) -> None:
     """Atomic JSON write (temp file, then rename)."""
-    text = json.dumps(obj, indent=2, default=_json_default)
+    text = json.dumps(obj, indent=2, default=json_default)
     _atomic(Path(path), lambda tmp: Path(tmp).write_text(text + "\n", encoding="utf-8"))
 
 
@@ -87,18 +79,6 @@ def save_tensors(path: str | os.PathLike[str], tensors: dict, metadata: dict[str
 
     flat = {k: v.detach().cpu().contiguous() for k, v in tensors.items()}
     _atomic(Path(path), lambda tmp: save_file(flat, tmp, metadata=metadata))
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    if isinstance(o, tuple):
-        return list(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
 def save_run(

@@ -8,23 +8,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 from safetensors.torch import load_file, save_file
 
 from gripstate.estimators import load_estimator
 from gripstate.estimators.networks import RunError, load_run
 from gripstate.hand import ROBOTIQ_3F, Finger, Hand, Joint
 from gripstate.training import load_config, preset, train
-
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """One torch thread: tiny networks run no faster on more, and two threads on a busy
-    two-core machine slow each other down many times over (OpenMP barriers per time step)."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
 
 
 def _small(name: str, epochs: int = 20, **train_fields):

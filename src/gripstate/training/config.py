@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from gripstate.config import config_from_dict
 from gripstate.estimators.networks.config import NetworkConfig
 
 __all__ = ["TrainConfig", "RunConfig", "PRESETS", "preset", "load_config"]
@@ -113,19 +114,6 @@ class TrainConfig:
             raise ValueError(f"train.device: expected one of {DEVICES}, got {self.device!r}")
 
 
-def _from_dict(cls: type, d: Any, source: str) -> Any:
-    if not isinstance(d, dict):
-        raise ValueError(f"{source}: expected a JSON object")
-    known = {f.name for f in fields(cls)}
-    unknown = sorted(set(d) - known)
-    if unknown:
-        raise ValueError(f"{source}: unknown field(s) {unknown}; expected some of {sorted(known)}")
-    try:
-        return cls(**d)
-    except (TypeError, ValueError) as e:
-        raise ValueError(f"{source}: {e}") from None
-
-
 @dataclass(frozen=True)
 class RunConfig:
     """Everything that defines a training run: a name, the network and the training."""
@@ -151,7 +139,7 @@ class RunConfig:
         return cls(
             name=str(d.get("name", "custom")),
             network=NetworkConfig.from_dict(d.get("network", {}), f"{source}: field 'network'"),
-            train=_from_dict(TrainConfig, d.get("train", {}), f"{source}: field 'train'"),
+            train=config_from_dict(TrainConfig, d.get("train", {}), f"{source}: field 'train'"),
         )
 
     def replace(self, epochs: int | None = None, **train: Any) -> RunConfig:

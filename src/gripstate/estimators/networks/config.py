@@ -21,8 +21,10 @@ predict the correction to one of those estimates instead of the angles themselve
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from typing import Any
+
+from gripstate.config import config_from_dict
 
 __all__ = ["NetworkConfig", "FEATURES", "BASE_FEATURES", "CELLS", "LAYOUTS"]
 
@@ -116,15 +118,4 @@ class NetworkConfig:
     @classmethod
     def from_dict(cls, d: dict[str, Any], source: str = "network config") -> NetworkConfig:
         """Parse :meth:`to_dict` output; unknown or ill-typed fields name ``source``."""
-        if not isinstance(d, dict):
-            raise ValueError(f"{source}: expected a JSON object")
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"{source}: unknown field(s) {unknown}; expected {sorted(known)}")
-        try:
-            return cls(**d)
-        except TypeError as e:
-            raise ValueError(f"{source}: {e}") from None
-        except ValueError as e:
-            raise ValueError(f"{source}: {e}") from None
+        return config_from_dict(cls, d, source)

@@ -59,3 +59,25 @@ def test_from_dict_names_the_missing_field():
 def test_unknown_finger_is_named():
     with pytest.raises(HandError, match="unknown finger 'D'"):
         ROBOTIQ_3F.finger("D")
+
+
+def test_config_from_dict_names_the_source_and_unknown_fields():
+    from dataclasses import dataclass
+
+    from gripstate.config import config_from_dict
+
+    @dataclass
+    class Cfg:
+        rate_hz: float = 50.0
+
+        def __post_init__(self):
+            if self.rate_hz <= 0:
+                raise ValueError("Cfg.rate_hz: expected a positive number")
+
+    assert config_from_dict(Cfg, {"rate_hz": 30.0}, "cfg.json") == Cfg(30.0)
+    with pytest.raises(ValueError, match=r"cfg.json: unknown fields \['rat_hz'\]"):
+        config_from_dict(Cfg, {"rat_hz": 30.0}, "cfg.json")
+    with pytest.raises(ValueError, match=r"^cfg.json: Cfg.rate_hz: expected a positive"):
+        config_from_dict(Cfg, {"rate_hz": -1.0}, "cfg.json")
+    with pytest.raises(ValueError, match="cfg.json: expected a JSON object"):
+        config_from_dict(Cfg, [1], "cfg.json")

@@ -21,8 +21,9 @@ def config_from_dict(cls: type[T], d: Any, source: str) -> T:
     known = {f.name for f in fields(cls)}  # type: ignore[arg-type]
     unknown = sorted(set(d) - known)
     if unknown:
-        raise ValueError(f"{source}: unknown field(s) {unknown}; expected some of {sorted(known)}")
+        raise ValueError(f"{source}: unknown fields {unknown}; expected some of {sorted(known)}")
     try:
         return cls(**d)
     except (TypeError, ValueError) as e:
-        raise ValueError(f"{source}: {e}") from None
+        text = str(e)
+        raise ValueError(text if text.startswith(source) else f"{source}: {text}") from None

@@ -16,13 +16,14 @@ from __future__ import annotations
 
 import os
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
+from gripstate.config import config_from_dict
 from gripstate.dataset.io import Dataset, write_dataset
 from gripstate.dataset.schema import GRASP, OBJECT, TIME, DatasetMetadata
 from gripstate.hand import ROBOTIQ_3F, Hand
@@ -123,24 +124,16 @@ class ExperimentConfig:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> ExperimentConfig:
         """Inverse of :meth:`to_dict`; unknown fields are an error naming them."""
-        known = {f.name for f in fields(cls)}
-        unknown = set(d) - known
-        if unknown:
-            raise ValueError(f"ExperimentConfig: unknown fields {sorted(unknown)}")
         d = dict(d)
         if "objects" in d:
             d["objects"] = tuple(str(x) for x in d["objects"])
         if "physics" in d:
-            pk = {f.name for f in fields(PhysicsParams)}
-            bad = set(d["physics"]) - pk
-            if bad:
-                raise ValueError(f"ExperimentConfig.physics: unknown fields {sorted(bad)}")
-            d["physics"] = PhysicsParams(**d["physics"])
+            d["physics"] = config_from_dict(PhysicsParams, d["physics"], "ExperimentConfig.physics")
         if "taxel" in d:
             d["taxel"] = TaxelParams.from_dict(d["taxel"])
         if "camera" in d:
             d["camera"] = CameraParams.from_dict(d["camera"])
-        return cls(**d)
+        return config_from_dict(cls, d, "ExperimentConfig")
 
 
 @dataclass(frozen=True)

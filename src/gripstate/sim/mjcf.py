@@ -28,11 +28,12 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
+from gripstate.config import config_from_dict
 from gripstate.hand import Finger, Hand
 
 __all__ = [
@@ -120,14 +121,10 @@ class FingerParams:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> FingerParams:
-        known = {f.name for f in fields(cls)}
-        unknown = set(d) - known
-        if unknown:
-            raise ValueError(f"FingerParams: unknown fields {sorted(unknown)}")
         d = dict(d)
         if "preload_nm" in d:
             d["preload_nm"] = tuple(float(x) for x in d["preload_nm"])
-        return cls(**d)
+        return config_from_dict(cls, d, "FingerParams")
 
 
 @dataclass(frozen=True)

@@ -27,11 +27,12 @@ that finger's ground truth is NaN from there to the end of the grasp.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 
+from gripstate.config import config_from_dict
 from gripstate.dataset.align import align_to_rows
 
 __all__ = [
@@ -42,14 +43,6 @@ __all__ = [
     "sample_sensor_gains",
     "camera_ground_truth",
 ]
-
-
-def _from_dict(cls: type, d: dict[str, Any]) -> Any:
-    known = {f.name for f in fields(cls)}
-    unknown = set(d) - known
-    if unknown:
-        raise ValueError(f"{cls.__name__}: unknown fields {sorted(unknown)}")
-    return cls(**d)
 
 
 @dataclass(frozen=True)
@@ -92,7 +85,7 @@ class TaxelParams:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> TaxelParams:
-        return _from_dict(cls, d)
+        return config_from_dict(cls, d, cls.__name__)
 
 
 @dataclass(frozen=True)
@@ -136,7 +129,7 @@ class CameraParams:
         d = dict(d)
         if "occlusion_window" in d:
             d["occlusion_window"] = tuple(float(x) for x in d["occlusion_window"])
-        return _from_dict(cls, d)
+        return config_from_dict(cls, d, cls.__name__)
 
 
 def taxel_resistance(force_n: np.ndarray, p: TaxelParams) -> np.ndarray:

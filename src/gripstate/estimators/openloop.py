@@ -90,13 +90,20 @@ def free_closing(g: np.ndarray, k: FHConstants) -> np.ndarray:
 
 class _OpenLoopStream(Stream):
     def __init__(self, constants: list[FHConstants]) -> None:
-        self._k = constants
+        # free_closing is elementwise, so one FHConstants whose fields are per-finger arrays
+        # ((F,) scalars; (3, F) limits, so that th_min[j] is joint j of every finger) gives the
+        # whole hand in one call instead of one call per finger
+        fields = {
+            name: np.array([getattr(k, name) for k in constants], dtype=np.float64).T
+            for name in FHConstants.__dataclass_fields__
+        }
+        self._all = FHConstants(**fields)
 
     def reset(self) -> None:
         pass
 
     def step(self, g: np.ndarray, c: np.ndarray) -> np.ndarray:
-        return np.stack([free_closing(g[f], k) for f, k in enumerate(self._k)])
+        return free_closing(g, self._all)  # (F,) counts -> (F, 3) rad
 
 
 class OpenLoopEstimator(Estimator):

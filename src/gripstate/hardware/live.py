@@ -56,6 +56,7 @@ real waiting. It only reads the gripper; commanding it is the user's business (a
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 import time
@@ -519,6 +520,12 @@ def run_live(
     period = 1.0 / config.rate_hz
     eps = 1e-6 * period  # float slack so that 1 s at 50 Hz is 50 samples, not 51
     summary = LiveSummary()
+    # what exists now (modules, the estimator, the sources) is frozen out of the garbage
+    # collector for the loop, so that a full collection during it scans only what the loop
+    # made instead of every object torch and the imports left behind (a multi-millisecond
+    # pause at a tick otherwise); undone when the loop ends
+    gc.collect()
+    gc.freeze()  # before the clock starts: the first tick is on time
     start = clock()
     tick = 0  # tick k is due at start + k * period
     grasp_start = start
@@ -664,6 +671,8 @@ def run_live(
                     tick += skip
     except KeyboardInterrupt:
         summary.interrupted = True
+    finally:
+        gc.unfreeze()
     summary.elapsed_s = clock() - start
     return summary
 

@@ -28,10 +28,10 @@ from typing import Any
 import numpy as np
 
 from gripstate.estimators.base import Stream
+from gripstate.estimators.networks.fast import FastInput, FastStep
 from gripstate.estimators.networks.features import FeatureStream
 from gripstate.estimators.networks.model import to_network
 from gripstate.estimators.networks.step import (
-    combine_members,
     hand_input,
     initial_state,
     network_step,
@@ -114,39 +114,69 @@ class NumpyStream(_LiveNetwork):
         super().__init__(est)
         cfg = est.config
         self.w = est.step_weights().astype(np.float32)  # float32 like torch: 2-6x faster
-        self.features = FeatureStream(cfg, est.hand)
         self.layout, self.residual = cfg.layout, cfg.residual
         self.rows = 1 if cfg.layout == "hand" else self.F
         self._eye = np.eye(self.F)
         n = est.norm
         self._x_mean, self._x_std = n.x_mean, n.x_std
         self._y_mean, self._y_std = n.y_mean, n.y_std
+        # the laid-out forms of .fast where they apply (LSTM; features without base
+        # estimates), else the reference step of .step and FeatureStream
+        self._fast = FastStep(self.w, self.rows, n.x_mean, n.x_std) if cfg.cell == "lstm" else None
+        self._fast_in = None if cfg.base_estimates else FastInput(cfg, est.hand)
+        self.features = FeatureStream(cfg, est.hand) if cfg.base_estimates else None
+        # the std: the calibrated source (else total/head/spread), in rad (y_std; 1 rad for a
+        # constant) times the per-joint scale fitted on validation grasps, fixed for the stream
+        self._src = est.std_source
+        unit = np.ones(n.y_std.shape) if self._src == "constant" else n.y_std
+        scale = 1.0 if est.calibration is None else est.calibration.scale
+        self._std_scale = (
+            np.broadcast_to(unit, (self.rows, unit.shape[-1])).reshape(self.F, self.J) * scale
+        )  # (F, J)
         self.reset()
 
     def reset(self) -> None:
-        self.features.reset()
-        self._state = initial_state(self.w, self.rows)
+        if self.features is not None:
+            self.features.reset()
+        if self._fast_in is not None:
+            self._fast_in.reset()
+        if self._fast is not None:
+            self._fast.reset()
+        else:
+            self._state = initial_state(self.w, self.rows)
         self.last_std = None
 
     def step(self, g: np.ndarray, c: np.ndarray) -> np.ndarray:
-        feats, base = self.features.step(g, c)  # (F, D)
-        x = hand_input(feats, self.layout, self._eye)  # (B, D_in)
-        xn = ((x - self._x_mean) / self._x_std).astype(np.float32)
-        mean, logvar, self._state = network_step(self.w, xn, self._state)  # (K, B, O)
-        mu, sd = combine_members(mean, logvar)  # (B, O)
+        base: dict[str, np.ndarray] = {}
+        if self._fast_in is not None:
+            x = self._fast_in.step(g, c)  # (B, D_in) raw
+        else:
+            feats, base = self.features.step(g, c)  # (F, D)
+            x = hand_input(feats, self.layout, self._eye)  # (B, D_in)
+        if self._fast is not None:
+            y = self._fast.step(x)  # (K, B, O) or (K, B, 2 O), a buffer: read, never kept
+            n_out = self.w.n_out
+            mean, logvar = y, None
+            if self.w.uncertainty:
+                mean, logvar = y[..., :n_out], np.clip(y[..., n_out:], -12.0, 8.0)
+        else:
+            xn = ((x - self._x_mean) / self._x_std).astype(np.float32)
+            mean, logvar, self._state = network_step(self.w, xn, self._state)  # (K, B, O)
+        K = mean.shape[0]
+        mu = mean[0] if K == 1 else np.add.reduce(mean, 0) * (1.0 / K)  # (B, O) normalised
         q = (mu * self._y_std + self._y_mean).reshape(self.F, self.J)
         if self.residual is not None:
             q = q + base[self.residual]
-        src = self.est.std_source  # the calibrated source, else total/head/spread
-        if src is not None:
-            head = None if logvar is None else np.exp(logvar).mean(0)  # (B, O), normalised
-            spread = mean.var(0) if mean.shape[0] > 1 else None
-            unit = 1.0 if src == "constant" else self._y_std
-            std = (np.sqrt(raw_variance(src, head, spread, mu.shape)) * unit).reshape(
-                self.F, self.J
-            )
-            cal = self.est.calibration  # per-joint scale fitted on validation grasps
-            self.last_std = std if cal is None else std * cal.scale
+        src = self._src
+        if src is not None:  # var = mean head variance and/or variance of the members' means
+            head = None if logvar is None else np.add.reduce(np.exp(logvar), 0) * (1.0 / K)
+            spread = None
+            if K > 1:
+                d = mean - mu
+                d *= d
+                spread = np.add.reduce(d, 0) * (1.0 / K)  # (B, O) = mean.var(0)
+            var = raw_variance(src, head, spread, mu.shape)
+            self.last_std = np.sqrt(var).reshape(self.F, self.J) * self._std_scale
         return self._finish(q)
 
 

@@ -14,12 +14,14 @@ grasps and by whole objects:
   paired differences with BCa intervals over objects, under the findings rule (holds / fails /
   inconclusive).
 
-Every network gets the same epoch budget (``--epochs``). Outputs: ``OUT/<world>-<split>/``
+Every network trains for its own preset's epochs (``--epoch-scale`` of them, 1 by default), or
+the same number for all (``--epochs``). Outputs: ``OUT/<world>-<split>/``
 (cross-validation folders with reports), ``OUT/ablation.json`` (the numbers, with CPU seconds),
 and with ``--results FILE`` a compact copy for ``docs/results/`` (``docs/update_numbers.py``
 turns it into the tables of docs/networks.md).
 
-    python benchmarks/ablation.py --out /tmp/abl --epochs 30 --results docs/results/ablation.json
+    python benchmarks/ablation.py --out /tmp/abl --epoch-scale 0.25 \
+        --results docs/results/ablation.json
 """
 
 from __future__ import annotations
@@ -34,15 +36,24 @@ from typing import Any
 WORLDS = Path(__file__).parent / "worlds" / "dev"
 
 
-def variants(epochs: int) -> dict[str, Any]:
+def variants(epochs: int | None, scale: float = 1.0) -> dict[str, Any]:
     """name -> RunConfig: gripstate's preset, one choice removed at a time, the paper's
-    networks trained like gripstate's (minibatches of 32, cosine decay)."""
+    networks at the paper's settings, and the paper's networks trained like gripstate's
+    (minibatches of 32, cosine decay, ``-mb``).
+
+    ``epochs`` gives every network that many epochs; None gives each ``scale`` times its own
+    preset's (1000 for the paper's networks, 300 for gripstate's), at least 1."""
     from gripstate.training import preset
 
-    g = preset("gripstate", epochs=epochs)
+    def ep(name: str) -> int:
+        return epochs if epochs is not None else max(1, round(scale * preset(name).train.epochs))
+
+    g = preset("gripstate", epochs=ep("gripstate"))
     net = g.network
     like_g = dict(batch_size=32, lr_final_fraction=0.05, grad_clip=1.0)
     return {
+        "equal-finger": preset("equal-finger", epochs=ep("equal-finger")),
+        "entire-hand": preset("entire-hand", epochs=ep("entire-hand")),
         "gripstate": g,
         "no-ensemble": dataclasses.replace(g, network=dataclasses.replace(net, ensemble=1)),
         "no-hand-context": dataclasses.replace(
@@ -51,8 +62,8 @@ def variants(epochs: int) -> dict[str, Any]:
         "no-dg-cmax": dataclasses.replace(g, network=dataclasses.replace(net, features=("g", "c"))),
         "no-minibatch": g.replace(batch_size=0),
         "no-augment": g.replace(contact_noise=0.0, sensor_dropout=0.0),
-        "entire-hand-mb": preset("entire-hand", epochs=epochs, **like_g),
-        "equal-finger-mb": preset("equal-finger", epochs=epochs, **like_g),
+        "entire-hand-mb": preset("entire-hand", epochs=ep("entire-hand"), **like_g),
+        "equal-finger-mb": preset("equal-finger", epochs=ep("equal-finger"), **like_g),
     }
 
 
@@ -160,7 +171,13 @@ def main() -> None:
     ap.add_argument("--data", type=Path, default=None, help="folder with <world>/ datasets")
     ap.add_argument("--worlds", default="free,fixed,shifted")
     ap.add_argument("--folds", type=int, default=3)
-    ap.add_argument("--epochs", type=int, default=40)
+    ap.add_argument("--epochs", type=int, default=None, help="the same epochs for every network")
+    ap.add_argument(
+        "--epoch-scale",
+        type=float,
+        default=1.0,
+        help="without --epochs: this fraction of each network's preset epochs (default 1)",
+    )
     ap.add_argument("--bootstrap", type=int, default=1000)
     ap.add_argument("--results", type=Path, default=None, help="compact JSON for docs/results")
     ap.add_argument(
@@ -180,16 +197,19 @@ def main() -> None:
     from gripstate.provenance import versions
 
     a.out.mkdir(parents=True, exist_ok=True)
-    all_models = variants(a.epochs)
+    all_models = variants(a.epochs, a.epoch_scale)
     if a.variants:
         all_models = {n: all_models[n] for n in a.variants.split(",")}
-    compare = {n: variants(a.epochs)[n] for n in a.compare.split(",")}
+    compare = {n: variants(a.epochs, a.epoch_scale)[n] for n in a.compare.split(",")}
+    budget = f"--epochs {a.epochs}" if a.epochs is not None else f"--epoch-scale {a.epoch_scale:g}"
     record: dict[str, Any] = {
         "command": f"python benchmarks/ablation.py --out OUT --folds {a.folds} "
-        f"--epochs {a.epochs} --worlds {a.worlds}"
+        f"{budget} --worlds {a.worlds}"
         + (f" --variants {a.variants}" if a.variants else "")
         + f" --compare {a.compare}",
         "epochs": a.epochs,
+        "epoch_scale": None if a.epochs is not None else a.epoch_scale,
+        "epochs_per_network": {n: rc.train.epochs for n, rc in {**all_models, **compare}.items()},
         "folds": a.folds,
         "variants": {n: rc.to_dict() for n, rc in all_models.items()},
         "worlds": {},

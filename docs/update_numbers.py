@@ -219,7 +219,14 @@ def ablation_command(res: dict[str, Any]) -> str:
     asked = res["command"].split("--worlds ", 1)[1].split()[0].split(",")
     done = [w for w in asked if w in res["worlds"]]
     missing = [w for w in asked if w not in res["worlds"]]
-    text = f"`{res['command']}` ({res['epochs']} epochs for every network, K = {res['folds']})"
+    if res.get("epochs") is not None:
+        budget = f"{res['epochs']} epochs for every network"
+    else:
+        per = res.get("epochs_per_network", {})
+        budget = f"{res.get('epoch_scale', 1):g} x each preset's epochs: " + ", ".join(
+            f"{n} {e}" for n, e in per.items()
+        )
+    text = f"`{res['command']}` ({budget}; K = {res['folds']})"
     text += "; worlds finished: " + (", ".join(done) or "none")
     if missing:
         text += f"; not run to the end (out of time on the shared machine): {', '.join(missing)}"

@@ -40,9 +40,135 @@ from gripstate.dataset.io import Dataset, atomic_write_text
 from gripstate.dataset.sequences import fold_grasps
 from gripstate.estimators.base import Estimator
 
-__all__ = ["CrossValConfig", "cross_validate", "FOLDS_FILE"]
+__all__ = [
+    "CrossValConfig",
+    "cross_validate",
+    "FOLDS_FILE",
+    "check_output_folder",
+    "crossval_entry",
+    "report_entry",
+]
 
 FOLDS_FILE = "folds.json"
+
+#: What each command's output folder is known by, for the message that refuses another's.
+_MARKERS = (
+    ("reproduce.json", "gripstate reproduce"),
+    (FOLDS_FILE, "gripstate evaluate --folds"),
+    ("metrics.json", "gripstate evaluate"),
+    ("config.json", "gripstate train"),
+    ("metadata.json", "a gripstate dataset command"),
+)
+
+
+def _is_temporary(name: str) -> bool:
+    """A leftover of an interrupted atomic write (``.NAME.*.tmp``)."""
+    return name.startswith(".") and name.endswith(".tmp")
+
+
+def report_entry(rel: str) -> bool:
+    """``rel`` (a POSIX path inside a report folder) is a file the evaluation writes there:
+    ``*.json``, ``*.csv``, ``*.md``, ``*.html`` and ``figures/*.png``."""
+    parts = rel.split("/")
+    if _is_temporary(parts[-1]) or rel == "figures":
+        return True
+    if len(parts) == 1:
+        return Path(rel).suffix in (".json", ".csv", ".md", ".html")
+    return len(parts) == 2 and parts[0] == "figures" and rel.endswith(".png")
+
+
+def _run_entry(parts: list[str]) -> bool:
+    """``parts`` (inside one run folder) is a file training writes (or the folder itself)."""
+    from gripstate.training.train import RUN_FILES
+
+    return not parts or "/".join(parts) in RUN_FILES or _is_temporary(parts[-1])
+
+
+def crossval_entry(rel: str) -> bool:
+    """``rel`` belongs to a cross-validation's layout: ``folds.json``,
+    ``runs/s<S>/f<K>/<name>/`` (a run folder's files) and ``report/``."""
+    parts = rel.split("/")
+    if rel == FOLDS_FILE or _is_temporary(parts[-1]):
+        return True
+    if parts[0] == "report":
+        return len(parts) == 1 or report_entry("/".join(parts[1:]))
+    if parts[0] != "runs":
+        return False
+    seed, fold = (parts[1:3] + ["", ""])[:2]
+    if len(parts) >= 2 and not (seed[:1] == "s" and seed[1:].isdigit()):
+        return False
+    if len(parts) >= 3 and not (fold[:1] == "f" and fold[1:].isdigit()):
+        return False
+    return len(parts) <= 4 or _run_entry(parts[4:])
+
+
+def check_output_folder(
+    out: str | Path,
+    command: str,
+    owns: Callable[[Path], bool],
+    entry: Callable[[str], bool],
+    resume: bool = False,
+    overwrite: bool = False,
+    inputs: tuple[str | Path, ...] = (),
+) -> None:
+    """Let a command write into ``out`` only if it is new, empty, or the command's own output.
+
+    The rule of every gripstate command: ``overwrite`` replaces only what the same command
+    wrote (known by its metadata, ``owns``, and by holding nothing but the files it writes,
+    ``entry``), ``resume`` continues it, and anything else that exists is refused with one
+    message and left untouched.
+
+    Args:
+        out: the output folder.
+        command: the command's name, for the messages (``"gripstate reproduce"``).
+        owns: whether an existing, non-empty ``out`` holds this command's output (its metadata).
+        entry: whether a path inside ``out`` (POSIX, relative) is one the command writes.
+        resume: the caller continues the earlier output (checked further by the caller).
+        overwrite: delete the earlier output of the same command (after every check passed).
+        inputs: paths the command reads (a dataset); none may lie inside an ``out`` to delete.
+    Raises:
+        ValueError: for anything but a new or empty folder, or the command's own output with
+            ``resume`` or ``overwrite``; nothing has been changed then.
+    """
+    import shutil
+
+    out = Path(out)
+    nothing = "nothing was changed: choose another --out, or move it away yourself"
+    if resume and overwrite:
+        raise ValueError("pass --resume (continue) or --overwrite (start again), not both")
+    if out.is_symlink() or (out.exists() and not out.is_dir()):
+        kind = "a symbolic link" if out.is_symlink() else "not a folder"
+        raise ValueError(f"{out}: exists and is {kind}; refusing to write into it ({nothing})")
+    if not out.exists() or not any(out.iterdir()):
+        return
+    if not owns(out):
+        by = next((c for f, c in _MARKERS if (out / f).exists()), None)
+        what = f"holds the output of {by}" if by else "is not an output folder of it"
+        raise ValueError(
+            f"{out}: exists and {what}; {command} refuses to write into it ({nothing})"
+        )
+    for p in sorted(out.rglob("*")):
+        rel = p.relative_to(out).as_posix()
+        if p.is_symlink() or not entry(rel):
+            raise ValueError(
+                f"{out}: holds {rel!r}, which {command} did not write; refusing to "
+                f"{'overwrite' if overwrite else 'write into'} it ({nothing})"
+            )
+    if not (resume or overwrite):
+        raise ValueError(
+            f"{out}: already holds the output of {command} (pass --resume to continue it or "
+            "--overwrite to replace it)"
+        )
+    if overwrite:
+        root = out.resolve()
+        for src in inputs:
+            path = Path(src).resolve()
+            if path == root or root in path.parents:
+                raise ValueError(
+                    f"{src}: the input lies inside --out {out}, which --overwrite would delete; "
+                    f"refusing ({nothing})"
+                )
+        shutil.rmtree(out)
 
 
 @dataclass(frozen=True)

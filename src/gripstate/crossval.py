@@ -18,6 +18,10 @@ Output folder::
       runs/s<S>/f<K>/<name>/  one run folder per seed, fold and network (resumable)
       report/                 metrics.json (with the per-fold table), report, figures
 
+An estimator that gives a standard deviation (``predict_with_std``) gives it out of fold too,
+from the same call as its prediction; the report's coverage pools every fold's held-out
+grasps and every seed.
+
 Like :mod:`gripstate.reproduce`, this module sits at the top of the package: it is the only
 other place that imports both the trainer and the evaluation.
 """
@@ -47,6 +51,7 @@ __all__ = [
     "check_output_folder",
     "crossval_entry",
     "report_entry",
+    "run_entry",
 ]
 
 FOLDS_FILE = "folds.json"
@@ -66,32 +71,38 @@ def _is_temporary(name: str) -> bool:
     return name.startswith(".") and name.endswith(".tmp")
 
 
-def report_entry(rel: str) -> bool:
-    """``rel`` (a POSIX path inside a report folder) is a file the evaluation writes there:
+def report_entry(rel: str, is_dir: bool) -> bool:
+    """``rel`` (a POSIX path inside a report folder) is what the evaluation writes there:
     ``*.json``, ``*.csv``, ``*.md``, ``*.html`` and ``figures/*.png``."""
     parts = rel.split("/")
-    if _is_temporary(parts[-1]) or rel == "figures":
+    if rel == "figures":
+        return is_dir
+    if is_dir:
+        return False
+    if _is_temporary(parts[-1]):
         return True
     if len(parts) == 1:
         return Path(rel).suffix in (".json", ".csv", ".md", ".html")
     return len(parts) == 2 and parts[0] == "figures" and rel.endswith(".png")
 
 
-def _run_entry(parts: list[str]) -> bool:
-    """``parts`` (inside one run folder) is a file training writes (or the folder itself)."""
-    from gripstate.training.train import RUN_FILES
+def run_entry(rel: str, is_dir: bool) -> bool:
+    """``rel`` (a POSIX path inside one run folder) is what training writes there."""
+    from gripstate.training.train import CHECKPOINT_DIR, RUN_FILES
 
-    return not parts or "/".join(parts) in RUN_FILES or _is_temporary(parts[-1])
+    if is_dir:
+        return rel == CHECKPOINT_DIR
+    return rel in RUN_FILES or _is_temporary(rel.rsplit("/", 1)[-1])
 
 
-def crossval_entry(rel: str) -> bool:
+def crossval_entry(rel: str, is_dir: bool) -> bool:
     """``rel`` belongs to a cross-validation's layout: ``folds.json``,
     ``runs/s<S>/f<K>/<name>/`` (a run folder's files) and ``report/``."""
     parts = rel.split("/")
-    if rel == FOLDS_FILE or _is_temporary(parts[-1]):
-        return True
+    if rel == FOLDS_FILE or (_is_temporary(parts[-1]) and len(parts) == 1):
+        return not is_dir
     if parts[0] == "report":
-        return len(parts) == 1 or report_entry("/".join(parts[1:]))
+        return is_dir if len(parts) == 1 else report_entry("/".join(parts[1:]), is_dir)
     if parts[0] != "runs":
         return False
     seed, fold = (parts[1:3] + ["", ""])[:2]
@@ -99,17 +110,18 @@ def crossval_entry(rel: str) -> bool:
         return False
     if len(parts) >= 3 and not (fold[:1] == "f" and fold[1:].isdigit()):
         return False
-    return len(parts) <= 4 or _run_entry(parts[4:])
+    return is_dir if len(parts) <= 4 else run_entry("/".join(parts[4:]), is_dir)
 
 
 def check_output_folder(
     out: str | Path,
     command: str,
     owns: Callable[[Path], bool],
-    entry: Callable[[str], bool],
+    entry: Callable[[str, bool], bool],
     resume: bool = False,
     overwrite: bool = False,
     inputs: tuple[str | Path, ...] = (),
+    delete: bool = True,
 ) -> None:
     """Let a command write into ``out`` only if it is new, empty, or the command's own output.
 
@@ -122,10 +134,12 @@ def check_output_folder(
         out: the output folder.
         command: the command's name, for the messages (``"gripstate reproduce"``).
         owns: whether an existing, non-empty ``out`` holds this command's output (its metadata).
-        entry: whether a path inside ``out`` (POSIX, relative) is one the command writes.
+        entry: whether a path inside ``out`` (POSIX, relative; a folder or not) is one the
+            command writes.
         resume: the caller continues the earlier output (checked further by the caller).
         overwrite: delete the earlier output of the same command (after every check passed).
         inputs: paths the command reads (a dataset); none may lie inside an ``out`` to delete.
+        delete: False to check only (an early refusal before slower checks of the arguments).
     Raises:
         ValueError: for anything but a new or empty folder, or the command's own output with
             ``resume`` or ``overwrite``; nothing has been changed then.
@@ -142,14 +156,17 @@ def check_output_folder(
     if not out.exists() or not any(out.iterdir()):
         return
     if not owns(out):
-        by = next((c for f, c in _MARKERS if (out / f).exists()), None)
-        what = f"holds the output of {by}" if by else "is not an output folder of it"
-        raise ValueError(
-            f"{out}: exists and {what}; {command} refuses to write into it ({nothing})"
-        )
+        by = next(((f, c) for f, c in _MARKERS if (out / f).exists()), None)
+        if by is None:
+            what = f"is not an output folder of {command}"
+        elif by[1] == command:
+            what = f"is not a readable output of {command} (its {by[0]} is not valid)"
+        else:
+            what = f"holds the output of {by[1]}, not of {command}"
+        raise ValueError(f"{out}: exists and {what}; refusing to write into it ({nothing})")
     for p in sorted(out.rglob("*")):
         rel = p.relative_to(out).as_posix()
-        if p.is_symlink() or not entry(rel):
+        if p.is_symlink() or not entry(rel, p.is_dir()):
             raise ValueError(
                 f"{out}: holds {rel!r}, which {command} did not write; refusing to "
                 f"{'overwrite' if overwrite else 'write into'} it ({nothing})"
@@ -168,7 +185,8 @@ def check_output_folder(
                     f"{src}: the input lies inside --out {out}, which --overwrite would delete; "
                     f"refusing ({nothing})"
                 )
-        shutil.rmtree(out)
+        if delete:
+            shutil.rmtree(out)
 
 
 @dataclass(frozen=True)
@@ -270,7 +288,13 @@ def cross_validate(
             must be the ones stored in ``folds.json``.
     """
     from gripstate.estimators import load_estimator
-    from gripstate.evaluation.pipeline import EvaluationConfig, check_hand, evaluate_predictions
+    from gripstate.evaluation.pipeline import (
+        EvaluationConfig,
+        check_hand,
+        evaluate_predictions,
+        predict_with_std,
+        std_info,
+    )
     from gripstate.evaluation.progress import Ticker
 
     out = Path(out_dir)
@@ -363,21 +387,32 @@ def cross_validate(
 
     # 3. out-of-fold predictions
     preds: dict[str, np.ndarray] = {}
+    stds: dict[str, np.ndarray | None] = {}  # (S, N, T, F, J) rad, NaN where a fold gave none
+    std_infos: dict[str, dict[str, Any]] = {}
     kinds: dict[str, str] = {}
     descriptions: dict[str, dict[str, Any]] = {}
     for name, est in fixed.items():
-        q = np.asarray(est.predict(batch), dtype=np.float64)
+        q, sd = predict_with_std(est, batch)
         preds[name] = np.broadcast_to(q, (cv.seeds, *q.shape)).copy()
+        stds[name] = sd  # (N, T, F, J): the same for every seed
+        if sd is not None:
+            std_infos[name] = std_info(est)
         kinds[name], descriptions[name] = est.kind, est.describe()
     for name in trainable:
         q = np.full((cv.seeds, *batch.q.shape), np.nan)
+        sd_all: np.ndarray | None = None
         for s in range(cv.seeds):
             for k, test_ids in enumerate(partitions[s]):
                 est = load_estimator(out / "runs" / f"s{s}" / f"f{k}" / name, dataset.hand)
                 part = dataset.batch(test_ids)
-                qk = np.asarray(est.predict(part), dtype=np.float64)
+                qk, sk = predict_with_std(est, part)
                 rows = [index[g] for g in test_ids]
                 q[s, rows, : qk.shape[1]] = qk
+                if sk is not None:
+                    if sd_all is None:
+                        sd_all = np.full(q.shape, np.nan)
+                        std_infos[name] = std_info(est)
+                    sd_all[s, rows, : sk.shape[1]] = sk
                 if s == 0 and k == 0:
                     kinds[name] = est.kind
                     descriptions[name] = {
@@ -385,7 +420,7 @@ def cross_validate(
                         "run": f"{out / 'runs'}/s*/f*/{name}",
                         "training": {"config": trainable[name].to_dict()},
                     }
-        preds[name] = q
+        preds[name], stds[name] = q, sd_all
     protocol = {
         "kind": "cross-validation",
         "folds": cv.folds,
@@ -412,6 +447,8 @@ def cross_validate(
         protocol=protocol,
         provenance={"folds_file": str(folds_path), "folds": cv.folds, "by_object": cv.by_object},
         progress=progress,
+        stds=stds,
+        std_infos=std_infos,
     )
     say(f"cross-validation done: {out / 'report' / 'report.html'}")
     return metrics

@@ -14,7 +14,10 @@ Output folder::
       report/          metrics.json, report.html, report.md, figures/*.png
 
 With ``resume`` an interrupted job picks up where it stopped: the dataset and finished runs are
-reused, an interrupted run continues from its last checkpoint.
+reused, an interrupted run continues from its last checkpoint. With ``overwrite`` an earlier
+job's folder is deleted and the job starts again; only a folder this job wrote (its
+``reproduce.json``, and nothing but the files above) is ever deleted or resumed into
+(:func:`gripstate.crossval.check_output_folder`), with or without ``folds``.
 """
 
 from __future__ import annotations
@@ -202,6 +205,51 @@ def _stored_config(out: Path) -> dict[str, Any] | None:
         raise ValueError(f"{path}: not valid JSON; cannot resume from it") from None
 
 
+#: Files a tuning stage writes at the top of ``tune/`` (trial runs sit in folders below it).
+_TUNE_FILES = frozenset({"study.db", "study.db-journal", "best.json", "trials.csv"})
+
+
+def _owns(out: Path) -> bool:
+    """``out`` holds a job of this module: a ``reproduce.json`` with its ``config``."""
+    try:
+        record = json.loads((out / "reproduce.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(record, dict) and isinstance(record.get("config"), dict)
+
+
+def _job_entry(out: Path) -> Callable[[str, bool], bool]:
+    """Which paths inside the job folder ``out`` the job writes (see the module docstring)."""
+    from gripstate.crossval import crossval_entry, report_entry, run_entry
+    from gripstate.dataset.schema import DatasetError
+    from gripstate.sim.experiment import GENERATOR
+
+    meta = None
+    if (out / "data").is_dir():
+        try:
+            meta = read_metadata(out / "data")
+        except DatasetError:  # an unreadable dataset is not the simulator's
+            meta = None
+    simulated = meta is not None and meta.provenance.get("generator") == GENERATOR
+
+    def entry(rel: str, is_dir: bool) -> bool:
+        parts = rel.split("/")
+        if rel in ("reproduce.json", "split.json"):
+            return not is_dir
+        if parts[0] == "data":  # the simulator's dataset, by its metadata
+            return simulated
+        if parts[0] == "report":
+            return is_dir if len(parts) == 1 else report_entry("/".join(parts[1:]), is_dir)
+        if parts[0] == "tune" and len(parts) == 2 and parts[1] in _TUNE_FILES:
+            return not is_dir
+        if parts[0] in ("runs", "tune") and not crossval_entry(rel, is_dir):
+            # runs/<model>/ (one split), tune/<trial>/: run folders
+            return is_dir if len(parts) <= 2 else run_entry("/".join(parts[2:]), is_dir)
+        return crossval_entry(rel, is_dir)
+
+    return entry
+
+
 def _check_resumed_split(path: Path, split: dict[str, Any], resume: bool) -> None:
     """On resume, the split drawn now must be the stored one (same data, same grasps)."""
     if not (resume and path.is_file()):
@@ -224,23 +272,36 @@ def reproduce(
     resume: bool = False,
     progress: bool = True,
     log: Callable[[str], None] | None = print,
+    overwrite: bool = False,
 ) -> dict[str, Any]:
     """Run the main job into ``out_dir``; returns the evaluation metrics.
 
     Args:
         cfg: what to run.
-        out_dir: the output folder (created; an existing one needs ``resume``).
+        out_dir: the output folder (created; an existing one needs ``resume`` or
+            ``overwrite``, and must be an earlier job's: anything else is refused untouched).
         resume: reuse what an earlier, interrupted call left in ``out_dir``.
+        overwrite: delete an earlier job's ``out_dir`` and start again.
         progress: progress bars for every stage.
         log: receives one line per stage (None: silent).
     """
+    from gripstate.crossval import check_output_folder
     from gripstate.estimators import load_estimator
     from gripstate.evaluation.pipeline import EvaluationConfig, evaluate
     from gripstate.training import preset, train
 
     out = Path(out_dir)
-    if out.exists() and any(out.iterdir()) and not resume:
-        raise ValueError(f"{out}: already exists and is not empty (pass --resume to continue it)")
+    if cfg.data is not None and not Path(cfg.data).exists():
+        raise FileNotFoundError(f"{cfg.data}: no such dataset")
+    check_output_folder(
+        out,
+        "gripstate reproduce",
+        _owns,
+        _job_entry(out),
+        resume=resume,
+        overwrite=overwrite,
+        inputs=() if cfg.data is None else (cfg.data,),
+    )
     if resume and out.exists():
         _check_resume(_stored_config(out), cfg.to_dict(), out)
     out.mkdir(parents=True, exist_ok=True)

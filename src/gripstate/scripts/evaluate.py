@@ -128,7 +128,11 @@ def evaluate(
     bootstrap: int = typer.Option(1000, help="Bootstrap resamples of whole grasps."),
     seed: int = typer.Option(0, help="Seed of the bootstrap."),
     figures: bool = typer.Option(True, "--figures/--no-figures", help="Draw the figures."),
-    overwrite: bool = typer.Option(False, help="Replace a report already in --out."),
+    overwrite: bool = typer.Option(
+        False,
+        help="Replace a report already in --out (with --folds: delete an earlier evaluation "
+        "in --out and start again); anything else in --out is refused and left as it is.",
+    ),
     folds: int = typer.Option(
         0,
         "--folds",
@@ -256,6 +260,49 @@ def _print_summary(metrics: dict, out: Path) -> None:
     console.print(f"report: {out / 'report.html'}  metrics: {out / 'metrics.json'}")
 
 
+#: Files at the top of a folder that mark another command's output (never evaluate's).
+_OTHERS = ("reproduce.json", "config.json", "metadata.json")
+
+
+def _owns_crossval(out: Path) -> bool:
+    """``out`` holds an evaluation: a cross-validation's ``folds.json`` or a report's
+    ``metrics.json`` (``report/`` below it, or at the top with one split), and no other
+    command's marker (a ``reproduce --folds`` job also holds a ``folds.json``)."""
+    from gripstate.crossval import FOLDS_FILE
+    from gripstate.evaluation.pipeline import SCHEMA
+
+    if any((out / name).exists() for name in _OTHERS):
+        return False
+    try:
+        folds = json.loads((out / FOLDS_FILE).read_text(encoding="utf-8"))
+        if isinstance(folds, dict) and "folds" in folds:
+            return True
+    except (OSError, ValueError):
+        pass
+    for metrics in (out / "report" / "metrics.json", out / "metrics.json"):
+        try:
+            if json.loads(metrics.read_text(encoding="utf-8")).get("schema") == SCHEMA:
+                return True
+        except (OSError, ValueError, AttributeError):
+            pass
+    return False
+
+
+def _check_crossval_folder(
+    out: Path, resume: bool, overwrite: bool, inputs: tuple[str | Path, ...], delete: bool = True
+) -> None:
+    """``--out`` of ``evaluate --folds`` must be new, empty or an earlier evaluation's (which
+    ``--overwrite`` deletes and ``--resume`` continues); anything else is refused untouched."""
+    from gripstate.crossval import check_output_folder, crossval_entry, report_entry
+
+    def entry(rel: str, is_dir: bool) -> bool:
+        return rel not in _OTHERS and (crossval_entry(rel, is_dir) or report_entry(rel, is_dir))
+
+    check_output_folder(
+        out, "gripstate evaluate", _owns_crossval, entry, resume, overwrite, inputs, delete
+    )
+
+
 def _cross_validate(
     runs, data, estimator, out, kind, bootstrap, seed, figures, overwrite, folds, seeds,
     split_by_object, model, epochs, workers, resume,
@@ -267,8 +314,7 @@ def _cross_validate(
     from gripstate.training.config import load_config, preset
 
     with user_errors():
-        if (out / "report" / "metrics.json").exists() and not (overwrite or resume):
-            raise ValueError(f"{out}: already holds a report (pass --resume or --overwrite)")
+        _check_crossval_folder(out, resume, overwrite, (data, *(runs or [])), delete=False)
         if kind:
             raise ValueError("--kind is not used with --folds: each network records its kind")
         cv = CrossValConfig(
@@ -289,6 +335,7 @@ def _cross_validate(
             trainable[name] = preset(name)
         if epochs is not None:
             trainable = {n: rc.replace(epochs=epochs) for n, rc in trainable.items()}
+        _check_crossval_folder(out, resume, overwrite, (data, *(runs or [])))
         metrics = cross_validate(
             ds, fixed, trainable, out, cv,
             EvaluationConfig(n_bootstrap=bootstrap, seed=seed, figures=figures,

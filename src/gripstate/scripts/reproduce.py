@@ -36,6 +36,12 @@ def reproduce(
         1, "--train-workers", help="With --folds: networks trained at once (processes)."
     ),
     resume: bool = typer.Option(False, help="Continue an interrupted job in --out."),
+    overwrite: bool = typer.Option(
+        False,
+        "--overwrite",
+        help="Delete an earlier reproduce job in --out and start again (anything else in "
+        "--out is refused and left as it is).",
+    ),
     no_progress: bool = typer.Option(False, "--no-progress", help="No progress bars."),
 ) -> None:
     """Simulate the experiment, train every estimator, evaluate and write the report."""
@@ -68,6 +74,7 @@ def reproduce(
             cfg,
             out,
             resume=resume,
+            overwrite=overwrite,
             progress=not no_progress,
             log=lambda line: console.print(f"[bold cyan]{line}[/]", highlight=False),
         )

@@ -80,16 +80,20 @@ def coverage(
 
 
 def coverage_table(cov: Mapping[str, Any], joint_names: Sequence[str]) -> list[dict[str, Any]]:
-    """Rows ``{"joint", "cov68", "cov95"}`` (percent) from :func:`coverage` (pooled last)."""
-    per = [np.asarray(p).reshape(-1) for p in cov["per_joint"]]
+    """Rows ``{"joint", "cov68", "cov95"}`` (percent) from :func:`coverage` (pooled last).
+
+    Also takes a coverage read back from JSON: a ``None`` (a joint never observed) is NaN.
+    """
+    per = [np.asarray(p, dtype=np.float64).reshape(-1) for p in cov["per_joint"]]
+    pooled = np.asarray(cov["pooled"], dtype=np.float64)
+    keys = [f"cov{round(100 * lv)}" for lv in cov["levels"]]
     rows = [
-        {"joint": name, **{f"cov{round(100 * lv)}": 100 * float(p[i])
-                           for lv, p in zip(cov["levels"], per, strict=True)}}
+        {"joint": name, **{k: 100 * float(p[i]) for k, p in zip(keys, per, strict=True)}}
         for i, name in enumerate(joint_names)
     ]
-    rows.append({"joint": "pooled", **{f"cov{round(100 * lv)}": 100 * float(c)
-                                       for lv, c in zip(cov["levels"], cov["pooled"],
-                                                        strict=True)}})
+    rows.append(
+        {"joint": "pooled", **{k: 100 * float(c) for k, c in zip(keys, pooled, strict=True)}}
+    )
     return rows
 
 
@@ -148,10 +152,14 @@ def fit_std_scale(
 
 
 def plot_reliability(
-    curves: Mapping[str, Mapping[str, Sequence[float]]], path: str | Path, title: str = ""
+    curves: Mapping[str, Mapping[str, Sequence[float | None]]],
+    path: str | Path,
+    title: str = "",
+    dpi: int = 120,
 ) -> Path:
     """Reliability diagram: observed against nominal coverage, one line per ``curves`` entry
-    (as :func:`reliability` returns), the diagonal and the +-5 point band; PNG, atomic."""
+    (as :func:`reliability` returns; ``None`` values, as JSON stores NaN, are left out), the
+    diagonal and the +-5 point band; PNG of ``dpi`` dots per inch, written atomically."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -164,14 +172,17 @@ def plot_reliability(
     ax.fill_between(d, d - 0.05, d + 0.05, color="0.88", label="nominal +-5 points")
     ax.plot(d, d, color="0.4", lw=1, ls="--")
     for name, c in curves.items():
-        ax.plot(c["nominal"], c["observed"], marker="o", ms=3, lw=1.2, label=name)
-    ax.set(xlim=(0, 1), ylim=(0, 1), xlabel="nominal coverage", ylabel="observed coverage",
-           title=title)
+        x = np.asarray(c["nominal"], dtype=np.float64)
+        y = np.asarray(c["observed"], dtype=np.float64)
+        ax.plot(x, y, marker="o", ms=3, lw=1.2, label=name)
+    ax.set(
+        xlim=(0, 1), ylim=(0, 1), xlabel="nominal coverage", ylabel="observed coverage", title=title
+    )
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     path = Path(path)
     with atomic_output(path) as tmp:
-        fig.savefig(tmp, dpi=120, format="png")
+        fig.savefig(tmp, dpi=dpi, format="png")
     plt.close(fig)
     return path

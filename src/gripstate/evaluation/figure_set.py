@@ -3,7 +3,8 @@
 The drawing primitives are in :mod:`gripstate.evaluation.figures`; this module chooses: the
 example grasp (median error over estimators, or the one asked for), the worst grasp, and the
 estimators drawn in Fig. 9. Figures of a cross-validated evaluation show seed 0's predictions
-(each grasp predicted by the networks that held it out); the box plots pool every seed.
+(each grasp predicted by the networks that held it out); the box plots pool every seed. The
+reliability diagram (:func:`draw_reliability`) is drawn only when an estimator gives a std.
 """
 
 from __future__ import annotations
@@ -17,7 +18,14 @@ import numpy as np
 from gripstate.dataset.sequences import SequenceBatch
 from gripstate.evaluation import metrics as M
 
-__all__ = ["FIGURES", "pick_example", "trajectory_names", "draw_figures"]
+__all__ = [
+    "FIGURES",
+    "RELIABILITY_FIGURE",
+    "pick_example",
+    "trajectory_names",
+    "draw_figures",
+    "draw_reliability",
+]
 
 # key -> (file name under figures/, caption); the report shows them in this order
 FIGURES: dict[str, tuple[str, str]] = {
@@ -39,6 +47,16 @@ FIGURES: dict[str, tuple[str, str]] = {
     "error_over_time_worst": ("error_over_time_worst.png", "Error over time, worst grasp"),
     "errors_per_object": ("errors_per_object.png", "Mean error per object (whole motion)"),
 }
+
+#: (file name under figures/, caption) of the reliability diagram; not in :data:`FIGURES`,
+#: which every evaluation draws: this one needs an estimator with a std
+RELIABILITY_FIGURE = (
+    "reliability.png",
+    "Reliability of the predicted standard deviations: observed coverage of the central "
+    "Gaussian intervals qhat +- z std against their nominal probability, pooled over joints "
+    "and evaluated grasps (every seed); the dashed diagonal is a calibrated std, the band "
+    "+-5 points",
+)
 
 
 def pick_example(
@@ -202,3 +220,23 @@ def draw_figures(
     )
     add("errors_per_object")
     return {k: done[k] for k in FIGURES if k in done}
+
+
+def draw_reliability(out_dir: Path, result: dict[str, Any], cfg: Any) -> dict[str, tuple[str, str]]:
+    """The reliability diagram of every estimator in ``result["uncertainty"]``, one line each.
+
+    Returns:
+        ``{"reliability": (relative PNG path, caption)}``, or ``{}`` (nothing drawn) when no
+        estimator gives a std.
+    """
+    from gripstate.evaluation.calibration import plot_reliability
+
+    unc = (result.get("uncertainty") or {}).get("estimators") or {}
+    curves = {n: u["reliability"] for n, u in unc.items() if u.get("reliability")}
+    if not curves:
+        return {}
+    name, caption = RELIABILITY_FIGURE
+    plot_reliability(
+        curves, out_dir / "figures" / name, "Reliability of the predicted std", dpi=cfg.dpi
+    )
+    return {"reliability": (f"figures/{name}", caption)}

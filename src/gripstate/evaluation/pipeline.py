@@ -14,7 +14,12 @@ Output folder (each file written atomically; nothing else in the folder is touch
       per_grasp.csv       estimator, seed, fold, grasp, object, finger, joint, errors
       report.md           the report, figures linked
       report.html         the same, figures embedded
-      figures/*.png       Fig. 6, 7, 8, 9 of the paper, error over time, errors per object
+      figures/*.png       Fig. 6, 7, 8, 9 of the paper, error over time, errors per object,
+                          and reliability.png when an estimator gives a std
+
+An estimator with a ``predict_with_std(batch) -> (q, std)`` method (the networks, the blend)
+is asked once for both (:func:`predict_with_std`); the coverage of its nominal 68 % and 95 %
+intervals and its reliability curve go into ``metrics["uncertainty"]`` and the report.
 """
 
 from __future__ import annotations
@@ -38,6 +43,8 @@ __all__ = [
     "EvaluationConfig",
     "evaluate",
     "evaluate_predictions",
+    "predict_with_std",
+    "std_info",
     "SCHEMA",
     "SCHEMA_VERSION",
     "FIGURES",
@@ -134,6 +141,36 @@ def check_hand(name: str, est: Estimator, dataset: Dataset) -> None:
         )
 
 
+def predict_with_std(est: Estimator, batch: Any) -> tuple[np.ndarray, np.ndarray | None]:
+    """One prediction of ``est`` on ``batch`` and its standard deviation, from one call.
+
+    Returns:
+        ``q (N, T, F, J)`` rad and its std ``(N, T, F, J)`` rad, both float64, or None for an
+        estimator without ``predict_with_std`` or one that returns no std (a network with
+        neither a variance head, an ensemble nor a calibration).
+    """
+    if hasattr(est, "predict_with_std"):
+        q, std = est.predict_with_std(batch)
+        return np.asarray(q, dtype=np.float64), (
+            None if std is None else np.asarray(std, dtype=np.float64)
+        )
+    return np.asarray(est.predict(batch), dtype=np.float64), None
+
+
+def std_info(est: Estimator) -> dict[str, Any]:
+    """What ``metrics["uncertainty"]`` records of where an estimator's std comes from:
+    ``std_source`` (a network's: ``"head"``, ``"spread"``, ``"total"``, ...; None when it
+    does not say) and ``calibrated`` (a fitted scale is applied; None when it does not say)."""
+    cal = getattr(est, "calibration", _NOT_SAID)
+    return {
+        "std_source": getattr(est, "std_source", None),
+        "calibrated": None if cal is _NOT_SAID else cal is not None,
+    }
+
+
+_NOT_SAID = object()
+
+
 def _grasp_ids(dataset: Dataset, grasps: Sequence[str] | None) -> list[str]:
     ids = list(grasps) if grasps is not None else dataset.grasp_ids
     if not ids:
@@ -221,12 +258,12 @@ def evaluate(
         check_hand(name, est, dataset)
     ids = _grasp_ids(dataset, grasps)
     batch = dataset.batch(ids)
-    preds, seconds = {}, {}
+    preds, stds, seconds = {}, {}, {}
     with Ticker(len(named), progress, "predict") as bar:
         for name, est in named.items():
             bar.tick(name)
             t0 = time.perf_counter()
-            preds[name] = np.asarray(est.predict(batch), dtype=np.float64)
+            preds[name], stds[name] = predict_with_std(est, batch)
             seconds[name] = time.perf_counter() - t0
     return evaluate_predictions(
         preds,
@@ -239,6 +276,8 @@ def evaluate(
         provenance=provenance,
         progress=progress,
         predict_seconds=seconds,
+        stds=stds,
+        std_infos={n: std_info(e) for n, e in named.items() if stds[n] is not None},
     )
 
 
@@ -255,6 +294,8 @@ def evaluate_predictions(
     provenance: Mapping[str, Any] | None = None,
     progress: bool = False,
     predict_seconds: Mapping[str, float] | None = None,
+    stds: Mapping[str, np.ndarray | None] | None = None,
+    std_infos: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> dict[str, Any]:
     """:func:`evaluate` on predictions made elsewhere.
 
@@ -267,6 +308,10 @@ def evaluate_predictions(
         folds: (S, N) fold of each grasp per seed (cross-validation), or None.
         protocol: how the predictions were made (single split or K folds, seeds), stored
             under ``metrics["protocol"]``.
+        stds: name -> the standard deviation of that estimator's prediction, rad, the
+            prediction's shape (or (N, T, F, J) for every seed); None or absent = no std.
+            Those given get coverage and a reliability curve (``metrics["uncertainty"]``).
+        std_infos: name -> facts stored with its coverage (see :func:`std_info`).
         Other arguments as :func:`evaluate`.
     """
     from gripstate.evaluation import results as R
@@ -308,6 +353,7 @@ def evaluate_predictions(
         )
         for n, sec in (predict_seconds or {}).items():
             result["estimators"][n]["predict_seconds"] = sec
+        result["uncertainty"] = R.uncertainty_metrics(batch, predictions, stds or {}, std_infos)
         result["findings"] = check_findings(result)
         result["paper_findings"] = check_findings(paper_metrics())
         result = R.clean(result)
@@ -370,6 +416,7 @@ def _write(
             out, sc.names, sc.batch, first, sc.errors, sc.ends, result, hand_joints, sensors,
             example, worst, cfg, lambda: tick("figures"),
         )  # fmt: skip
+        figures.update(FS.draw_reliability(out, result, cfg))
     figures.update(extra_figures or {})  # e.g. the grasp-cycle figure
     result["figures"] = {k: v[0] for k, v in figures.items()}
     result["seconds"] = time.perf_counter() - t0

@@ -3,8 +3,9 @@
 :func:`build_report` turns the metrics dictionary and the figure files into a
 :class:`~gripstate.evaluation.markup.Document` -- setup, data, the protocol (single split or
 cross-validation, with the per-fold table), the Table II of this run beside the paper's,
-statistics, per finger and per object, the five findings with their numbers, the figures, the
-worst grasps. Rendering it (Markdown, HTML) is :mod:`gripstate.evaluation.markup`'s job.
+the coverage of the predicted standard deviations (estimators that give one), statistics, per
+finger and per object, the five findings with their numbers, the figures, the worst grasps.
+Rendering it (Markdown, HTML) is :mod:`gripstate.evaluation.markup`'s job.
 """
 
 from __future__ import annotations
@@ -279,6 +280,88 @@ def _headline_table(doc: Document, metrics: Mapping[str, Any]) -> None:
     )
 
 
+def _pct(x: Any, nd: int = 1) -> str:
+    """A fraction in [0, 1] as percent; ``n/a`` for None or NaN."""
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "n/a"
+    return f"{100 * x:.{nd}f} %"
+
+
+#: how far (percentage points) an observed coverage may lie from nominal and count as met
+COVERAGE_TOLERANCE = 5.0
+
+
+def _uncertainty(doc: Document, metrics: Mapping[str, Any]) -> None:
+    """Coverage of the nominal intervals, pooled and per joint; nothing when no estimator
+    gives a standard deviation."""
+    from gripstate.evaluation.calibration import coverage_table
+
+    unc = metrics.get("uncertainty") or {}
+    est = unc.get("estimators") or {}
+    if not est:
+        return
+    levels = unc.get("levels") or []
+    protocol = metrics.get("protocol") or {}
+    pooled_over = (
+        "every fold's held-out grasps and every seed"
+        if protocol.get("folds")
+        else "the evaluated grasps"
+    )
+    doc.h(3, "Uncertainty: coverage of the predicted standard deviation")
+    doc.p(
+        "For each estimator that gives a per-joint standard deviation, the share of observed "
+        "true angles inside its central Gaussian interval qhat +- z std of nominal probability "
+        "p (z = 1 for 68.27 %, 1.96 for 95 %), pooled over joints and "
+        f"{pooled_over}. A calibrated std covers what it claims; below nominal it is "
+        f"overconfident, above it too cautious. Within +-{COVERAGE_TOLERANCE:g} points of "
+        "nominal counts as calibrated here. Estimators without a std are not listed."
+    )
+    rows = []
+    for name, u in est.items():
+        cov = u["coverage"]
+        within = [
+            c is not None and abs(100 * (c - p)) <= COVERAGE_TOLERANCE
+            for p, c in zip(levels, cov["pooled"], strict=True)
+        ]
+        source = u.get("std_source") or "--"
+        if u.get("calibrated") is not None:
+            source += ", calibrated" if u["calibrated"] else ", not calibrated"
+        rows.append(
+            [
+                name,
+                source,
+                f"{u['n_samples']} of {u['n_observed']}",
+                _r(u.get("mean_std"), 4),
+                *(_pct(c) for c in cov["pooled"]),
+                "yes" if all(within) else "no",
+            ]
+        )
+    header = [
+        "estimator",
+        "std source",
+        "samples (with std, of observed)",
+        "mean std (rad)",
+        *(f"{_pct(p)} interval" for p in levels),
+        f"all within +-{COVERAGE_TOLERANCE:g} points",
+    ]
+    doc.table(header, rows, "Observed coverage of the nominal intervals, pooled over joints")
+    fingers = metrics["dataset"]["fingers"]
+    joints = [j.replace("_", " ") for j in metrics["joints"]]
+    labels = [f"{f} {j}" for f in fingers for j in joints]
+    tables = {n: coverage_table(u["coverage"], labels) for n, u in est.items()}
+    keys = [f"cov{round(100 * p)}" for p in levels]
+    per_rows = []
+    for i, label in enumerate([*labels, "pooled"]):
+        row: list[Any] = [label]
+        for t in tables.values():
+            row += [_pct(t[i][k] / 100) for k in keys]
+        per_rows.append(row)
+    per_header = ["finger, joint"]
+    for n in tables:
+        per_header += [f"{n} {_pct(p, 0)}" for p in levels]
+    doc.table(per_header, per_rows, "Observed coverage per joint (nominal in the header)")
+
+
 def _protocol(doc: Document, metrics: Mapping[str, Any]) -> None:
     p = metrics.get("protocol") or {}
     doc.h(2, "Protocol")
@@ -443,6 +526,8 @@ def build_report(
         from gripstate.evaluation.phases import phase_section
 
         phase_section(doc, metrics["phases"])
+
+    _uncertainty(doc, metrics)
 
     doc.h(2, "Findings of the paper, checked on this data")
     doc.p(

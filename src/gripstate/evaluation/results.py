@@ -10,6 +10,11 @@ over seeds of each seed's mean); intervals are BCa bootstrap intervals over clus
 by default: an object's grasps are not independent), the copies of a grasp under every seed
 always resampled together; differences are paired (the same clusters drawn for both sides).
 ``seeds`` holds the spread over seeds and ``folds`` the per-fold table.
+
+Estimators that give a per-joint standard deviation (``predict_with_std``) also get the
+coverage of their nominal Gaussian intervals and a reliability curve
+(:func:`uncertainty_metrics`, from :mod:`gripstate.evaluation.calibration`), pooled over
+seeds, grasps and joints.
 """
 
 from __future__ import annotations
@@ -24,9 +29,18 @@ import numpy as np
 import pandas as pd
 
 from gripstate.dataset.sequences import SequenceBatch
+from gripstate.evaluation import calibration as C
 from gripstate.evaluation import metrics as M
 
-__all__ = ["Scored", "score", "metrics_dict", "grasp_table", "clean", "PARTS"]
+__all__ = [
+    "Scored",
+    "score",
+    "metrics_dict",
+    "uncertainty_metrics",
+    "grasp_table",
+    "clean",
+    "PARTS",
+]
 
 PARTS = ("whole_motion", "end_state")
 
@@ -331,6 +345,70 @@ def metrics_dict(
         "versions": versions(),
         "dataset": dict(dataset_info),
     }
+
+
+def _per_seed(a: np.ndarray) -> np.ndarray:
+    """(S, N, T, F, J) float64 from (S, N, T, F, J) or (N, T, F, J)."""
+    a = np.asarray(a, dtype=np.float64)
+    return a[None] if a.ndim == 4 else a
+
+
+def uncertainty_metrics(
+    batch: SequenceBatch,
+    predictions: Mapping[str, np.ndarray],
+    stds: Mapping[str, np.ndarray | None],
+    info: Mapping[str, Mapping[str, Any]] | None = None,
+    levels: Sequence[float] = C.LEVELS,
+) -> dict[str, Any]:
+    """Coverage of the nominal Gaussian intervals and the reliability curve of every estimator
+    that gives a standard deviation (``metrics["uncertainty"]``, see docs/evaluation.md).
+
+    Args:
+        batch: the N evaluated grasps (truth ``q``, NaN or outside ``valid`` = not observed).
+        predictions: name -> (S, N, T, F, J) or (N, T, F, J) estimates, rad (as :func:`score`).
+        stds: name -> the std of that estimate, the prediction's shape or (N, T, F, J) for
+            every seed, rad; None (or a name left out) = no std, and the estimator is absent
+            from the result.
+        info: name -> facts stored beside its coverage (e.g. ``std_source``, ``calibrated``).
+        levels: nominal probabilities of the central intervals ``qhat +- z_p * std``.
+    Returns:
+        ``{"levels": [...], "estimators": {name: {"std_source", "calibrated", "n_observed",
+        "n_samples", "mean_std", "coverage": calibration.coverage(...), "reliability":
+        calibration.reliability(...)}}}``; every seed's copy of a grasp is pooled (so a
+        cross-validation pools its folds' test grasps); coverages are fractions in [0, 1].
+    Raises:
+        ValueError: a std for an unknown estimator, or of the wrong shape.
+    """
+    unknown = sorted(set(stds) - set(predictions))
+    if unknown:
+        raise ValueError(f"std given for unknown estimators {unknown}")
+    truth = np.where(batch.mask, batch.q, np.nan)  # (N, T, F, J)
+    out: dict[str, Any] = {}
+    for name, std in stds.items():
+        if std is None:
+            continue
+        q = _per_seed(predictions[name])
+        s = _per_seed(std)
+        if s.shape[1:] != q.shape[1:] or s.shape[0] not in (1, q.shape[0]):
+            raise ValueError(
+                f"estimator {name!r}: std has shape {np.shape(std)}, its prediction "
+                f"{np.shape(predictions[name])}"
+            )
+        s = np.broadcast_to(s, q.shape)
+        flat = (-1, *q.shape[2:])  # seeds stacked along the grasp axis
+        t = np.broadcast_to(truth, q.shape).reshape(flat)
+        qh, sh = q.reshape(flat), s.reshape(flat)
+        cov = C.coverage(t, qh, sh, levels)
+        counted = np.isfinite(C.standardised_errors(t, qh, sh))
+        out[name] = {
+            **dict((info or {}).get(name, {})),
+            "n_observed": int(np.isfinite(t).sum()),
+            "n_samples": cov["samples"],
+            "mean_std": float(sh[counted].mean()) if counted.any() else math.nan,
+            "coverage": cov,
+            "reliability": C.reliability(t, qh, sh),
+        }
+    return {"levels": [float(p) for p in levels], "estimators": out}
 
 
 def grasp_table(sc: Scored, joint_names: list[str]) -> pd.DataFrame:

@@ -29,6 +29,7 @@ _modules = [m.name for m in pkgutil.iter_modules(_scripts.__path__) if not m.nam
 for _name in sorted(_modules, key=lambda n: (_ORDER.index(n) if n in _ORDER else len(_ORDER), n)):
     importlib.import_module(f"gripstate.scripts.{_name}").register(app)
 
+
 def main() -> None:  # pragma: no cover - entry point
     app()
 

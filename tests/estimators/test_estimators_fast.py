@@ -61,15 +61,17 @@ def test_fast_step_agrees_with_the_reference_step(K, B, D, H, layers, head, var)
     rng = np.random.default_rng(K * 100 + H)
     w = _weights(rng, K, D, H, layers, head, n_out=3, var=var)
     x_mean, x_std = rng.normal(0, 5, D), rng.uniform(0.5, 20, D)
-    fast = FastStep(w, B, x_mean, x_std)
+    y_mean, y_std = rng.normal(0, 1, 3), rng.uniform(0.05, 0.5, 3)  # rad
+    fast = FastStep(w, B, x_mean, x_std, y_mean, y_std)
     for _ in range(2):  # two grasps, reset in between
         fast.reset()
         state = initial_state(w, B)
         for _ in range(40):
             x = x_mean + x_std * rng.normal(0, 1.5, (B, D))
             mean, logvar, state = network_step(w, ((x - x_mean) / x_std).astype(np.float32), state)
-            y = fast.step(x)  # (K, B, O) or (K, B, 2 O)
-            np.testing.assert_allclose(y[..., :3], mean, atol=1e-5, rtol=0)
+            fast.x_in[0] = x  # raw features into member 0's slot
+            y = fast.step()  # (K, B, O) rad, or (K, B, 2 O) with the log-variance
+            np.testing.assert_allclose(y[..., :3], mean * y_std + y_mean, atol=2e-6, rtol=0)
             if var:  # the raw log-variance (the stream clips it like the reference)
                 np.testing.assert_allclose(
                     np.clip(y[..., 3:], -12.0, 8.0), logvar, atol=1e-5, rtol=0
@@ -80,12 +82,12 @@ def test_fast_step_reset_forgets_the_grasp():
     rng = np.random.default_rng(1)
     w = _weights(rng, 2, 5, 8, 1, (), n_out=3, var=False)
     fast = FastStep(w, 3, np.zeros(5), np.ones(5))
-    x = rng.normal(0, 1, (3, 5))
-    first = fast.step(x).copy()
-    second = fast.step(x).copy()
+    fast.x_in[0] = rng.normal(0, 1, (3, 5))
+    first = fast.step().copy()
+    second = fast.step().copy()
     assert not np.allclose(first, second)  # the state carries over within a grasp
     fast.reset()
-    np.testing.assert_array_equal(fast.step(x), first)
+    np.testing.assert_array_equal(fast.step(), first)
 
 
 def test_fast_step_refuses_a_gru():
@@ -100,16 +102,23 @@ def test_fast_step_refuses_a_gru():
 def test_fast_input_equals_feature_stream_and_hand_input(layout, features):
     cfg = NetworkConfig(layout=layout, features=features)
     ref, fast = FeatureStream(cfg, ROBOTIQ_3F), FastInput(cfg, ROBOTIQ_3F)
+    width = hand_input(np.zeros((3, fast._D)), layout).shape
+    slot = np.zeros((2, *width), np.float32)[0]  # like FastStep.x_in[0]
+    into = FastInput(cfg, ROBOTIQ_3F, out=slot)
     rng = np.random.default_rng(3)
     for _ in range(2):  # two grasps: reset restarts dg and cmax
         ref.reset()
         fast.reset()
+        into.reset()
         g = rng.uniform(0, 50, 3)
         for _ in range(30):
             g = g + rng.integers(-1, 4, 3)
             c = rng.uniform(0, 1, (3, 3))
             feats, _ = ref.step(g, c)
             np.testing.assert_array_equal(fast.step(g, c), hand_input(feats, layout))
+            np.testing.assert_allclose(  # written straight into a float32 slot
+                into.step(g, c), hand_input(feats, layout), rtol=1e-7, atol=0
+            )
 
 
 def test_fast_input_refuses_base_estimate_features():

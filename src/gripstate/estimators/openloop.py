@@ -81,11 +81,13 @@ def free_closing(g: np.ndarray, k: FHConstants) -> np.ndarray:
     """
     g = np.minimum(np.maximum(np.asarray(g, dtype=np.float64), 0.0), k.g_saturation_counts)
     m1, m2 = k.m1_rad_per_count, k.m2_rad_per_count
-    th1 = np.minimum(k.th_min[0] + m1 * g, k.th_max[0])
-    th2 = np.clip(k.th_min[1] + m2 * (g - k.g_proximal_counts), k.th_min[1], k.th_max[1])
+    q = np.empty(g.shape + (3,))  # written per joint (np.stack and np.clip cost more live)
+    np.minimum(k.th_min[0] + m1 * g, k.th_max[0], out=q[..., 0])
+    th2 = np.maximum(k.th_min[1] + m2 * (g - k.g_proximal_counts), k.th_min[1])
+    np.minimum(th2, k.th_max[1], out=q[..., 1])
     # Joint 3 counter-rotates with joint 1 (distal orientation kept) until its opening limit.
-    th3 = np.maximum(-m1 * g, k.th_min[2])
-    return np.stack([th1, th2, th3], axis=-1)
+    np.maximum(-m1 * g, k.th_min[2], out=q[..., 2])
+    return q
 
 
 class _OpenLoopStream(Stream):

@@ -105,7 +105,10 @@ def load_blend(network: Any, folder: str | Path) -> BlendEstimator:
         raise ValueError(f"{path}: missing (the analytical std of the blend)")
     d = json.loads(path.read_text(encoding="utf-8"))
     try:
-        return BlendEstimator(network, np.asarray(d["analytical_std_rad"], dtype=np.float64),
-                              float(d.get("analytical_threshold", 0.7)))
+        return BlendEstimator(
+            network,
+            np.asarray(d["analytical_std_rad"], dtype=np.float64),
+            float(d.get("analytical_threshold", 0.7)),
+        )
     except (KeyError, TypeError, ValueError) as e:
         raise ValueError(f"{path}: {e}") from None

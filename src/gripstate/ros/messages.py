@@ -53,8 +53,7 @@ def require_rosbags() -> None:
         import rosbags  # noqa: F401
     except ImportError:
         raise ValueError(
-            "reading and writing ROS bags needs the 'rosbags' package: "
-            "pip install 'gripstate[ros]'"
+            "reading and writing ROS bags needs the 'rosbags' package: pip install 'gripstate[ros]'"
         ) from None
 
 

@@ -136,7 +136,8 @@ def predict(
     ),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --out."),
     urdf_limits: str = typer.Option(
-        "raw", help="FILE.mcap only: 'raw' publishes angles beyond the URDF limits as estimated, "
+        "raw",
+        help="FILE.mcap only: 'raw' publishes angles beyond the URDF limits as estimated, "
         "'clamp' onto the limits (docs/ros.md).",
     ),
 ) -> None:

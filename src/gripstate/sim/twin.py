@@ -194,8 +194,9 @@ class GraspTwin:
         self.model = model
         self.data = mujoco.MjData(model)
         self.h = Handles.resolve(model, hand)
-        self.cams = [Cam.for_finger(f, w.mp.finger(i), hand.motor_closed) for i, f in
-                     enumerate(hand.fingers)]
+        self.cams = [
+            Cam.for_finger(f, w.mp.finger(i), hand.motor_closed) for i, f in enumerate(hand.fingers)
+        ]
         self.n_sub = int(round(w.physics.control_period_s / model.opt.timestep))
         self.dt_s = self.n_sub * model.opt.timestep
         self.ticks_per_sample = w.physics.ticks_per_row
@@ -242,8 +243,9 @@ class GraspTwin:
     def hold(self) -> None:
         """Stop the motors where they are (a worm gear: the fingers keep their squeeze): the
         command and the request become the motor's own position (inverse cam)."""
-        g = np.array([float(c.motor_position(m)) for c, m in zip(self.cams, self.motor,
-                                                                   strict=True)])
+        g = np.array(
+            [float(c.motor_position(m)) for c, m in zip(self.cams, self.motor, strict=True)]
+        )
         self.g_cmd, self.request = g, g.copy()
         self._ramp_from = (g.copy(), self.step_index)
 
@@ -266,9 +268,7 @@ class GraspTwin:
         length, velocity = d.ten_length[h.tendon], d.ten_velocity[h.tendon]
         reach = length + (self.stall_force() + self.kv * velocity) / self.kp
         closing = target >= self.motor
-        self.motor = np.where(
-            closing, np.maximum(self.motor, np.minimum(target, reach)), target
-        )
+        self.motor = np.where(closing, np.maximum(self.motor, np.minimum(target, reach)), target)
         self._target = target
         d.ctrl[h.actuator] = self.motor
         mujoco.mj_step(self.model, d, nstep=self.n_sub)

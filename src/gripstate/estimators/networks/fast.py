@@ -14,8 +14,9 @@ fewer calls and no allocation inside the recurrent cell:
 * the cell update writes ``c`` and ``h`` in place (``h`` straight into its slot of ``xh``);
 * :class:`FastInput` writes the features of :class:`~.features.FeatureStream` straight into
   the network input's columns (:func:`.step.hand_input`'s layout), without concatenation;
-* the input normalisation ``(x - mean) / std`` is two calls that write the float32 network
-  input for every member at once (broadcast over K).
+* the input and output normalisations are folded into the first and the output layer's
+  weights, so the features go straight into the network's float32 input slot and the members'
+  outputs come out in rad.
 
 Only the LSTM is laid out this way (every preset uses it); :class:`~.streams.NumpyStream`
 keeps :func:`.step.network_step` for the GRU. The two forms agree to float32 rounding over
@@ -40,18 +41,32 @@ __all__ = ["FastInput", "FastStep"]
 class FastStep:
     """One time step of an LSTM :class:`~.step.StepWeights`, with preallocated buffers.
 
-    ``step(x)`` takes the raw (unnormalised) float64 network input ``(B, D)`` and returns the
-    members' normalised outputs ``(K, B, O)`` float32. The returned array is a buffer that the
-    next ``step`` overwrites: copy it (any arithmetic on it does) before keeping it.
+    The normalisations are folded into the weights once (in float64, then cast to float32):
+    the input ``(x - m) / s`` into the first layer, ``x @ (W / s) + (b - (m / s) @ W)``; the
+    output ``y_n * y_std + y_mean`` into the output layer's mean columns. So the input slot
+    :attr:`x_in` takes the raw features and the step returns each member's estimate in rad.
+
+    Write the raw input ``(B, D)`` into ``x_in[0]`` (member 0's slot; :meth:`step` copies it to
+    the other members), then call :meth:`step`, which returns ``(K, B, O)`` (``2 O`` with a
+    variance head: rad, then the normalised log-variance) float32. The returned array is a
+    buffer that the next step overwrites: copy it (any arithmetic on it does) before keeping it.
     """
 
-    def __init__(self, w: StepWeights, rows: int, x_mean: np.ndarray, x_std: np.ndarray) -> None:
+    def __init__(
+        self,
+        w: StepWeights,
+        rows: int,
+        x_mean: np.ndarray,
+        x_std: np.ndarray,
+        y_mean: np.ndarray | None = None,
+        y_std: np.ndarray | None = None,
+    ) -> None:
         if w.cell != "lstm":
             raise ValueError(f"FastStep: expected an LSTM, got {w.cell!r}")
-        f32 = np.float32
+        f32, f64 = np.float32, np.float64
         K, H, B = w.members, w.hidden, rows
         self.K, self.H, self.B = K, H, B
-        self.D = w.w_ih[0].shape[1]
+        D = self.D = w.w_ih[0].shape[1]
         # sigmoid(z) = 0.5 + 0.5 tanh(z / 2): gates i, f, o (torch order i, f, g, o) get their
         # pre-activation halved in the weights, then s = tanh(.) * a + o0 per column
         half = np.ones(4 * H)
@@ -59,6 +74,8 @@ class FastStep:
         half[3 * H :] = 0.5
         self._a = half.astype(f32)  # (4H,) 0.5 on sigmoid columns, 1 on the cell input
         self._o0 = np.where(half == 0.5, 0.5, 0.0).astype(f32)
+        inv = 1.0 / np.asarray(x_std, f64)  # (D,)
+        shift = np.asarray(x_mean, f64) * inv
         self._W, self._b, self._xh, self._z, self._c, self._h, self._tmp = (
             [],
             [],
@@ -69,10 +86,14 @@ class FastStep:
             [],
         )
         for layer in range(w.layers):
-            W = np.concatenate([w.w_ih[layer], w.w_hh[layer]], axis=1) * half  # (K, D_l+H, 4H)
+            w_ih, b = w.w_ih[layer].astype(f64), w.b_ih[layer].astype(f64)  # (K, D_l, 4H)
+            if layer == 0:  # fold the input normalisation: x_n @ W = x @ (W / s) - (m / s) @ W
+                b = b - (shift @ w_ih)[:, None, :]
+                w_ih = w_ih * inv[None, :, None]
+            W = np.concatenate([w_ih, w.w_hh[layer].astype(f64)], axis=1) * half  # (K, D+H, 4H)
             self._W.append(np.ascontiguousarray(W, dtype=f32))
-            self._b.append(np.ascontiguousarray(w.b_ih[layer] * half, dtype=f32))  # (K, 1, 4H)
-            d_l = w.w_ih[layer].shape[1]
+            self._b.append(np.ascontiguousarray(b * half, dtype=f32))  # (K, 1, 4H)
+            d_l = w_ih.shape[1]
             xh = np.zeros((K, B, d_l + H), f32)
             self._xh.append(xh)
             self._h.append(xh[..., d_l:])  # h lives in its recurrent slot, (K, B, H) view
@@ -90,13 +111,15 @@ class FastStep:
             )
             for hw, hb in w.head
         ]
-        self._out_w = np.ascontiguousarray(w.out_w, f32)
-        self._out_b = np.ascontiguousarray(w.out_b, f32)
+        out_w, out_b = w.out_w.astype(f64).copy(), w.out_b.astype(f64).copy()
+        n = w.n_out
+        if y_std is not None:  # fold the output normalisation into the mean columns
+            out_w[..., :n] *= np.asarray(y_std, f64)
+            out_b[..., :n] = out_b[..., :n] * np.asarray(y_std, f64) + np.asarray(y_mean, f64)
+        self._out_w = np.ascontiguousarray(out_w, f32)
+        self._out_b = np.ascontiguousarray(out_b, f32)
         self._y = np.zeros((K, B, self._out_w.shape[2]), f32)
-        self._x_mean = np.asarray(x_mean, np.float64)
-        self._x_inv = 1.0 / np.asarray(x_std, np.float64)
-        self._x64 = np.zeros((B, self.D))
-        self._x_in = self._xh[0][..., : self.D]  # (K, B, D) view: the input slot of layer 0
+        self.x_in = self._xh[0][..., :D]  # (K, B, D) view: the raw input slot of layer 0
 
     def reset(self) -> None:
         """Zero recurrent state (h and c of every layer and member)."""
@@ -104,10 +127,10 @@ class FastStep:
             h[...] = 0.0
             c[...] = 0.0
 
-    def step(self, x: np.ndarray) -> np.ndarray:
-        """Raw input ``x (B, D)`` float64 -> members' normalised outputs ``(K, B, O)``."""
-        np.subtract(x, self._x_mean, out=self._x64)
-        np.multiply(self._x64, self._x_inv, out=self._x_in)  # broadcast over K, to float32
+    def step(self) -> np.ndarray:
+        """The raw input in ``x_in[0]`` -> members' outputs ``(K, B, O)`` (a buffer)."""
+        if self.K > 1:
+            self.x_in[1:] = self.x_in[0]
         a, o0 = self._a, self._o0
         n = len(self._W)
         for layer in range(n):
@@ -142,10 +165,11 @@ class FastInput:
 
     For the features ``g``, ``c``, ``dg`` and ``cmax`` (the base-estimate features come from
     their own estimator's stream; :class:`~.streams.NumpyStream` uses the general form then).
-    ``step`` returns the buffer itself, which the next call overwrites.
+    ``out`` is the buffer to write (e.g. :attr:`FastStep.x_in` ``[0]``, float32), else one of
+    its own (float64); ``step`` returns it, and the next call overwrites it.
     """
 
-    def __init__(self, config: NetworkConfig, hand: Hand) -> None:
+    def __init__(self, config: NetworkConfig, hand: Hand, out: np.ndarray | None = None) -> None:
         if config.base_estimates:
             raise ValueError("FastInput: base-estimate features need FeatureStream")
         F, S = hand.n_fingers, hand.n_sensors
@@ -158,19 +182,29 @@ class FastInput:
             start += width
         D = start
         self._cols = cols
-        self._feats = np.zeros((F, D))  # (F, D) per-finger features
+        width = {"finger": D, "hand": F * D, "shared": D + F * D + F}[config.layout]
+        rows = 1 if config.layout == "hand" else F
+        if out is None:
+            out = np.zeros((rows, width))
+        if out.shape != (rows, width):
+            raise ValueError(f"FastInput: out {out.shape}, expected {(rows, width)}")
+        self._x = out  # (B, D_in): the network input, written in place
+        # the per-finger features (F, D): a view of the input where the layout allows
+        if config.layout == "finger":
+            self._feats = out
+        elif config.layout == "hand":
+            self._feats = out.reshape(F, D)  # a view: the input is the flat features
+            if not np.shares_memory(self._feats, out):
+                raise ValueError("FastInput: out must have contiguous rows")
+        else:
+            self._feats = out[:, :D]
+        if config.layout == "shared":  # own features, the whole hand's, a one-hot finger id
+            out[:, D + F * D :] = np.eye(F)
+            self._wide = out[:, D : D + F * D]
         self._g = np.zeros(F)
         self._c = np.zeros((F, S))
         self._g_prev = np.zeros(F)
         self._cmax = np.zeros((F, S))
-        if config.layout == "finger":
-            self._x = self._feats  # the features are the input
-        elif config.layout == "hand":
-            self._x = self._feats.reshape(1, F * D)  # a view: the input is the flat features
-        else:  # shared: own features, the whole hand's, a one-hot finger id
-            self._x = np.zeros((F, D + F * D + F))
-            self._x[:, D + F * D :] = np.eye(F)
-            self._wide = self._x[:, D : D + F * D]
         self._D = D
         self.reset()
 
@@ -178,7 +212,8 @@ class FastInput:
         self._first = True
 
     def step(self, g: np.ndarray, c: np.ndarray) -> np.ndarray:
-        """``g (F,)`` counts, ``c (F, S)`` in [0, 1] -> network input ``(B, D)`` float64."""
+        """``g (F,)`` counts, ``c (F, S)`` in [0, 1] -> the network input ``(B, D)`` (raw
+        features in the ``out`` buffer)."""
         cols, feats = self._cols, self._feats
         gv, cv = self._g, self._c
         gv[:] = np.reshape(g, self.F)
@@ -199,8 +234,5 @@ class FastInput:
             feats[:, cols["cmax"]] = self._cmax
         self._g_prev[:] = gv
         if self.layout == "shared":
-            x = self._x
-            x[:, : self._D] = feats
             self._wide[:] = feats.reshape(1, -1)
-            return x
         return self._x

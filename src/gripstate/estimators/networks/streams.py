@@ -120,19 +120,22 @@ class NumpyStream(_LiveNetwork):
         n = est.norm
         self._x_mean, self._x_std = n.x_mean, n.x_std
         self._y_mean, self._y_std = n.y_mean, n.y_std
-        # the laid-out forms of .fast where they apply (LSTM; features without base
-        # estimates), else the reference step of .step and FeatureStream
-        self._fast = FastStep(self.w, self.rows, n.x_mean, n.x_std) if cfg.cell == "lstm" else None
-        self._fast_in = None if cfg.base_estimates else FastInput(cfg, est.hand)
+        # the laid-out forms of .fast where they apply (an LSTM: every preset; features without
+        # base estimates), else the reference step of .step and FeatureStream
+        self._fast: FastStep | None = None
+        slot = None
+        if cfg.cell == "lstm":
+            self._fast = FastStep(
+                est.step_weights(), self.rows, n.x_mean, n.x_std, n.y_mean, n.y_std
+            )
+            slot = self._fast.x_in[0]  # (B, D_in) float32: the features go straight in
+        self._fast_in = None if cfg.base_estimates else FastInput(cfg, est.hand, out=slot)
         self.features = FeatureStream(cfg, est.hand) if cfg.base_estimates else None
-        # the std: the calibrated source (else total/head/spread), in rad (y_std; 1 rad for a
-        # constant) times the per-joint scale fitted on validation grasps, fixed for the stream
+        # the std: the calibrated source (else total/head/spread), variances in rad^2 (1 for
+        # a constant), times the per-joint scale fitted on validation grasps; fixed per stream
         self._src = est.std_source
-        unit = np.ones(n.y_std.shape) if self._src == "constant" else n.y_std
-        scale = 1.0 if est.calibration is None else est.calibration.scale
-        self._std_scale = (
-            np.broadcast_to(unit, (self.rows, unit.shape[-1])).reshape(self.F, self.J) * scale
-        )  # (F, J)
+        self._var_unit = n.y_std**2  # (O,) normalised -> rad^2
+        self._std_scale = 1.0 if est.calibration is None else est.calibration.scale  # (F, J)
         self.reset()
 
     def reset(self) -> None:
@@ -148,35 +151,51 @@ class NumpyStream(_LiveNetwork):
 
     def step(self, g: np.ndarray, c: np.ndarray) -> np.ndarray:
         base: dict[str, np.ndarray] = {}
+        fast = self._fast
         if self._fast_in is not None:
-            x = self._fast_in.step(g, c)  # (B, D_in) raw
+            x = self._fast_in.step(g, c)  # (B, D_in) raw, in the fast step's slot if there is one
         else:
             feats, base = self.features.step(g, c)  # (F, D)
             x = hand_input(feats, self.layout, self._eye)  # (B, D_in)
-        if self._fast is not None:
-            y = self._fast.step(x)  # (K, B, O) or (K, B, 2 O), a buffer: read, never kept
+            if fast is not None:
+                fast.x_in[0] = x
+        F, J = self.F, self.J
+        if fast is not None:
+            y = fast.step()  # (K, B, O) rad, or (K, B, 2 O) with the log-variance; a buffer
             n_out = self.w.n_out
             mean, logvar = y, None
             if self.w.uncertainty:
-                mean, logvar = y[..., :n_out], np.clip(y[..., n_out:], -12.0, 8.0)
-        else:
+                mean, logvar = y[..., :n_out], np.minimum(np.maximum(y[..., n_out:], -12.0), 8.0)
+            K = mean.shape[0]
+            mu = mean[0] if K == 1 else np.add.reduce(mean, 0) * (1.0 / K)  # (B, O) rad
+            q = mu.reshape(F, J)
+            src = self._src
+            if src is not None:  # variance (rad^2): mean head variance, spread of the members
+                head = None
+                if logvar is not None:
+                    head = np.add.reduce(np.exp(logvar), 0) * (1.0 / K) * self._var_unit
+                spread = None
+                if K > 1:
+                    d = mean - mu
+                    d *= d
+                    spread = np.add.reduce(d, 0) * (1.0 / K)  # (B, O) = mean.var(0)
+                var = raw_variance(src, head, spread, mu.shape)
+                self.last_std = np.sqrt(var).reshape(F, J) * self._std_scale
+        else:  # the reference step (the GRU)
             xn = ((x - self._x_mean) / self._x_std).astype(np.float32)
             mean, logvar, self._state = network_step(self.w, xn, self._state)  # (K, B, O)
-        K = mean.shape[0]
-        mu = mean[0] if K == 1 else np.add.reduce(mean, 0) * (1.0 / K)  # (B, O) normalised
-        q = (mu * self._y_std + self._y_mean).reshape(self.F, self.J)
+            K = mean.shape[0]
+            mu = mean[0] if K == 1 else np.add.reduce(mean, 0) * (1.0 / K)  # (B, O) normalised
+            q = (mu * self._y_std + self._y_mean).reshape(F, J)
+            src = self._src
+            if src is not None:
+                head = None if logvar is None else np.exp(logvar).mean(0)  # (B, O)
+                spread = mean.var(0) if K > 1 else None
+                unit = 1.0 if src == "constant" else self._y_std
+                std = np.sqrt(raw_variance(src, head, spread, mu.shape)) * unit
+                self.last_std = std.reshape(F, J) * self._std_scale
         if self.residual is not None:
             q = q + base[self.residual]
-        src = self._src
-        if src is not None:  # var = mean head variance and/or variance of the members' means
-            head = None if logvar is None else np.add.reduce(np.exp(logvar), 0) * (1.0 / K)
-            spread = None
-            if K > 1:
-                d = mean - mu
-                d *= d
-                spread = np.add.reduce(d, 0) * (1.0 / K)  # (B, O) = mean.var(0)
-            var = raw_variance(src, head, spread, mu.shape)
-            self.last_std = np.sqrt(var).reshape(self.F, self.J) * self._std_scale
         return self._finish(q)
 
 

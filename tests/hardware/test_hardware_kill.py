@@ -110,3 +110,33 @@ def test_sigkill_leaves_a_journal_that_live_recover_turns_into_the_dataset(url, 
     assert not journal_path(rec).exists()
     r = CliRunner().invoke(app, ["validate", str(rec)])
     assert r.exit_code == 0, r.output
+
+
+@pytest.mark.skipif(not hasattr(signal, "SIGUSR1"), reason="POSIX only (no SIGUSR1)")
+def test_sigusr1_starts_a_new_grasp_in_a_running_live_session(url, tmp_path):
+    """The hand keeps closing (nothing the reset rule would take for a release); SIGUSR1 to
+    the live process starts a new grasp at the next tick, marked in the JSON lines and listed
+    among the recording's events; the session goes on until SIGTERM."""
+    proc, rec, out = start_live(url, tmp_path)
+    proc.send_signal(signal.SIGUSR1)
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and not any(x["grasp"] != "live-000" for x in published(out)):
+        time.sleep(0.05)
+    time.sleep(0.2)  # a few samples of the new grasp
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err.decode()[-2000:]
+    assert "kill -USR1" in err.decode()  # the start line says how
+    lines = published(out)
+    first = next(i for i, x in enumerate(lines) if x["grasp"] == "live-001")
+    assert lines[first]["sample"] == 0 and lines[first]["reset"] == "SIGUSR1"
+    assert lines[first]["tick"] == lines[first - 1]["tick"] + 1  # the next tick
+    g = np.array([list(x["g"].values()) for x in lines])
+    assert np.all(np.diff(g, axis=0) >= 0)  # only closing: no release for the rule to see
+    assert {x["grasp"] for x in lines} == {"live-000", "live-001"}
+    assert sum("reset" in x for x in lines) == 1
+    ds = load_dataset(rec)
+    assert sorted(ds.grasp_ids) == ["live-000", "live-001"]
+    events = ds.metadata.provenance["recording"]["device_events"]
+    assert [e["reset"]["source"] for e in events if "reset" in e] == ["SIGUSR1"]
+    assert events[0]["reset"]["grasp"] == "live-001"

@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import os
+import signal
+import threading
+
 import numpy as np
+import pytest
 from hardware_testlib import FakeClock
 
 from gripstate.estimators import AnalyticalEstimator
 from gripstate.hand import ROBOTIQ_3F
-from gripstate.hardware.live import GraspSegmenter, LiveConfig, run_live
+from gripstate.hardware.live import GraspSegmenter, LiveConfig, run_live, signal_requests_reset
 
 HAND = ROBOTIQ_3F
 F, S = HAND.n_fingers, HAND.n_sensors
@@ -123,3 +128,81 @@ def test_live_reset_on_request_from_the_caller():
     )
     assert summary.grasps == 2 and contacts.zeroed == 2
     assert [r["grasp"] for r in out].count("live-001") == 10
+
+
+class _EventSink:
+    def __init__(self) -> None:
+        self.records: list[dict] = []
+        self.events: list[dict] = []
+
+    def write(self, record: dict) -> None:
+        self.records.append(record)
+
+    def event(self, info: dict) -> None:
+        self.events.append(info)
+
+    def close(self) -> None:
+        pass
+
+
+@pytest.mark.skipif(not hasattr(signal, "SIGUSR1"), reason="POSIX only (no SIGUSR1)")
+@pytest.mark.parametrize("segment", [True, False])
+def test_sigusr1_starts_a_new_grasp_at_the_next_tick(segment):
+    """SIGUSR1 to the live process, mid-closing (no release the rule would see): the next
+    sample starts a new grasp (stream reset, taxels zeroed), marked and sent as an event."""
+    g = np.repeat(np.linspace(6, 150, 20)[:, None], F, axis=1)
+    gripper = _Gripper(g)
+    contacts = _Contacts(np.zeros((20, F, S)), gripper)
+    seg = GraspSegmenter(16)
+    sink = _EventSink()
+
+    def on_sample(record: dict) -> None:
+        if record["tick"] == 9:
+            os.kill(os.getpid(), signal.SIGUSR1)
+
+    before = signal.getsignal(signal.SIGUSR1)
+    clock = FakeClock(0.0)
+    with signal_requests_reset(seg) as installed:
+        assert installed
+        summary = run_live(
+            gripper,
+            contacts,
+            AnalyticalEstimator(HAND),
+            LiveConfig(max_samples=20, segment_grasps=segment),
+            clock=clock,
+            sleep=clock.sleep,
+            on_sample=on_sample,
+            sinks=[sink],
+            segmenter=seg,
+        )
+    assert signal.getsignal(signal.SIGUSR1) is before  # restored
+    out = sink.records
+    assert summary.grasps == 2 and contacts.zeroed == 2
+    assert [(r["grasp"], r["sample"]) for r in out[9:11]] == [("live-000", 9), ("live-001", 0)]
+    assert out[10]["reset"] == "SIGUSR1" and out[10]["t"] == 0.0
+    assert all("reset" not in r for i, r in enumerate(out) if i != 10)
+    assert sink.events == [
+        {"reset": {"source": "SIGUSR1", "grasp": "live-001", "tick": 10, "time": out[10]["time"]}}
+    ]
+    # the stream restarted: the new grasp's estimate is a fresh stream's on its samples
+    stream = AnalyticalEstimator(HAND).stream()
+    for t in range(10, 20):
+        q = stream.step(g[t], np.zeros((F, S)))
+    last = out[-1]["q"]
+    assert np.allclose([last[f"{f}{j}"] for f in "ABC" for j in "123"], q.ravel())
+
+
+def test_signal_requests_reset_off_the_main_thread_installs_nothing():
+    seg = GraspSegmenter(16)
+    result: list[bool] = []
+
+    def run() -> None:
+        with signal_requests_reset(seg) as installed:
+            result.append(installed)
+
+    thread = threading.Thread(target=run)
+    thread.start()
+    thread.join()
+    assert result == [False]
+    with signal_requests_reset(seg, name="SIGNOTONTHISPLATFORM") as installed:
+        assert installed is False  # e.g. SIGUSR1 on Windows

@@ -38,9 +38,12 @@ Grasps: the first sample starts grasp 0. The estimator keeps running through par
 holds and re-closes (a whole grasp cycle is one grasp). A new grasp starts only when the hand is
 back fully open (every ``g <= hand.motor_open + open_margin_counts``) after having closed past
 that *and* no contact reads more than ``contact_zero`` (nothing touches the fingers any more), or
-when the user asks for it (:meth:`GraspSegmenter.request_reset`); at each grasp start the
-estimator stream is reset and the taxels are zeroed, as the seed paper zeroes at the beginning of
-each grasp.
+when the user asks for it (:meth:`GraspSegmenter.request_reset`; ``gripstate live`` does on
+SIGUSR1, :func:`signal_requests_reset`), at the next tick whatever the hand does; at each grasp
+start the estimator stream is reset and the taxels are zeroed, as the seed paper zeroes at the
+beginning of each grasp. The first sample of a grasp the user started carries
+``"reset": SOURCE`` (e.g. ``"SIGUSR1"``) and the sinks that take events (the recording) get
+``{"reset": {"source": ..., "grasp": ..., "tick": ..., "time": ...}}``.
 
 Lost devices: an I/O error of the gripper or the taxel board (their messages name the device
 and the operation) does not end the session at once: the loop retries the device's
@@ -56,11 +59,12 @@ real waiting. It only reads the gripper; commanding it is the user's business (a
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import json
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any, Protocol, TextIO
 
@@ -87,6 +91,7 @@ __all__ = [
     "TickStats",
     "LiveRecorder",
     "GraspSegmenter",
+    "signal_requests_reset",
     "GRASP_MODES",
     "estimator_grasp_modes",
     "sample_record",
@@ -357,17 +362,28 @@ class GraspSegmenter:
         self.open_g = open_g
         self.contact_zero = contact_zero
         self._closed = False
-        self._requested = False
+        self._requested: str | None = None
 
-    def request_reset(self) -> None:
-        """Start a new grasp at the next sample, whatever the hand does (the user says so)."""
-        self._requested = True
+    def request_reset(self, source: str = "user") -> None:
+        """Start a new grasp at the next sample, whatever the hand does (the user says so).
+
+        Safe to call from a signal handler (it only sets an attribute).
+
+        Args:
+            source: who asked, recorded with the new grasp (e.g. ``"SIGUSR1"``).
+        """
+        self._requested = source
+
+    @property
+    def requested(self) -> str | None:
+        """The source of a reset requested for the next sample (None: none pending)."""
+        return self._requested
 
     def update(self, g: np.ndarray, c: np.ndarray | None = None) -> bool:
         """Feed one sample ``g (F,)`` (and optionally its contacts ``c (F, S)`` in [0, 1]);
         True when it starts a new grasp."""
-        if self._requested:
-            self._requested = False
+        if self._requested is not None:
+            self._requested = None
             self._closed = not bool(np.all(g <= self.open_g))
             return True
         if np.all(g <= self.open_g):
@@ -378,6 +394,35 @@ class GraspSegmenter:
         else:
             self._closed = True
         return False
+
+
+@contextlib.contextmanager
+def signal_requests_reset(segmenter: GraspSegmenter, name: str = "SIGUSR1") -> Iterator[bool]:
+    """While inside, the signal ``name`` (default SIGUSR1) asks ``segmenter`` for a new grasp
+    at the next tick (``kill -USR1 PID``); the previous handler is restored afterwards.
+
+    POSIX only: where the platform has no such signal (Windows), or off the main thread (Python
+    installs handlers only there), nothing is installed.
+
+    Yields:
+        whether the handler was installed.
+    """
+    import signal
+    import threading
+
+    signum = getattr(signal, name, None)
+    if signum is None or threading.current_thread() is not threading.main_thread():
+        yield False
+        return
+
+    def handler(_signum: int, _frame: object) -> None:
+        segmenter.request_reset(name)
+
+    previous = signal.signal(signum, handler)
+    try:
+        yield True
+    finally:
+        signal.signal(signum, previous)
 
 
 def ros_joint_names(hand: Hand, prefix: str = "") -> dict[str, str]:
@@ -496,7 +541,9 @@ def run_live(
         wall_clock: Unix seconds for the records' ``time``.
         on_gap: called when a lost device is back (or given up), with the :class:`Gap`.
         segmenter: the grasp segmenter (default: fully open with ``open_margin_counts`` and
-            zero contacts); keep a reference to call its ``request_reset()`` from elsewhere.
+            zero contacts); keep a reference to call its ``request_reset()`` from elsewhere
+            (e.g. :func:`signal_requests_reset`). A requested reset happens even with
+            ``segment_grasps=False``.
     Returns:
         a :class:`LiveSummary`; Ctrl-C ends the loop cleanly with ``interrupted=True``.
     Raises:
@@ -532,6 +579,7 @@ def run_live(
     grasp = ""
     sample = 0
     pending_grasp = False
+    reset_by: str | None = None  # who asked for the grasp about to start (None: the hand)
     c_last: np.ndarray | None = None
 
     def announce(gap: Gap) -> None:
@@ -596,9 +644,12 @@ def run_live(
                 g = np.asarray(gripper.read_positions(), dtype=np.float64)
                 # the reset rule sees this g and the contacts of the sample before (read once a
                 # tick): a new grasp only when the hand is fully open and nothing touches it
-                new_grasp = (
-                    segmenter.update(g, c_last) and config.segment_grasps
-                ) or pending_grasp
+                requested = segmenter.requested  # the user's reset counts without segmenting
+                started = segmenter.update(g, c_last)
+                reset_by = requested or (None if started else reset_by)
+                new_grasp = (started and (config.segment_grasps or requested is not None)) or (
+                    pending_grasp
+                )
                 pending_grasp = new_grasp  # kept if the taxels fail before the sample is made
                 if summary.samples == 0 or new_grasp:
                     contacts.zero()
@@ -649,6 +700,12 @@ def run_live(
             std = getattr(stream, "last_std", None)  # (F, J) rad, networks with uncertainty
             if std is not None and published is not None:
                 record["q_std"] = joint_values(hand, std)
+            if reset_by is not None and sample == 0:  # the user started this grasp
+                record["reset"] = reset_by
+                for s in events:
+                    s.event({"reset": {"source": reset_by, "grasp": grasp, "tick": tick,
+                                       "time": record["time"]}})  # fmt: skip
+                reset_by = None
             for s in out:
                 s.write(record)
             if on_sample is not None:

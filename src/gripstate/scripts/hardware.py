@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -186,8 +187,17 @@ def serve_sim_cmd(
     if physics:
         with hardware_errors():
             _serve_physics(
-                host, port, rtu, activation_time, obstacle, object_name, seed, taxels, truth,
-                fixed_object, overwrite,
+                host,
+                port,
+                rtu,
+                activation_time,
+                obstacle,
+                object_name,
+                seed,
+                taxels,
+                truth,
+                fixed_object,
+                overwrite,
             )
         return
     given = {
@@ -379,6 +389,11 @@ def live(
 ) -> None:
     """Estimate joint angles live: gripper + taxels -> estimator -> JSON lines (50 Hz).
 
+    A new grasp (estimator reset, taxels zeroed) starts when the hand is back fully open and
+    nothing touches it, or at the next tick after SIGUSR1 (`kill -USR1 PID`, the PID is
+    printed at start; POSIX only): that sample carries "reset": "SIGUSR1" and the recording
+    lists the reset among its events.
+
     SIGTERM and SIGHUP stop it like Ctrl-C; the recording survives a SIGKILL up to the last
     second (recover it with `gripstate live-recover PATH.journal.jsonl`).
     """
@@ -388,6 +403,7 @@ def live(
     from gripstate.hand import ROBOTIQ_3F
     from gripstate.hardware.live import GENERATOR as LIVE_GENERATOR
     from gripstate.hardware.live import (
+        GraspSegmenter,
         JsonLinesSink,
         LiveConfig,
         LiveModeError,
@@ -396,6 +412,7 @@ def live(
         estimator_grasp_modes,
         live_provenance,
         run_live,
+        signal_requests_reset,
     )
     from gripstate.hardware.recording import RecordingJournal, journal_path
     from gripstate.hardware.taxels import TaxelBoard, TaxelError
@@ -457,11 +474,14 @@ def live(
             fox = FoxgloveSink(hand, foxglove, foxglove_host, limit_policy=urdf_limits)
             sinks.append(fox)
             console.print(f"Foxglove: ws://{foxglove_host}:{fox.port}", highlight=False)
+        segmenter = GraspSegmenter(est.hand.motor_open + config.open_margin_counts)
+        resettable = stack.enter_context(signal_requests_reset(segmenter))
         console.print(
             f"live: {redact(gripper)} + taxels {redact(taxels)} -> {est.name} "
             f"(grasp modes {', '.join(modes)}) at {rate:g} Hz"
             + (f", recording to {record}" if record else "")
-            + "; Ctrl-C stops",
+            + "; Ctrl-C stops"
+            + (f", `kill -USR1 {os.getpid()}` starts a new grasp" if resettable else ""),
             highlight=False,
         )
 
@@ -476,7 +496,13 @@ def live(
         try:
             with signals_as_interrupt():
                 summary = run_live(
-                    RobotiqSource(grip, hand), contacts, est, config, sinks=sinks, on_gap=on_gap
+                    RobotiqSource(grip, hand),
+                    contacts,
+                    est,
+                    config,
+                    sinks=sinks,
+                    on_gap=on_gap,
+                    segmenter=segmenter,
                 )
         except (TaxelError, LiveModeError) as e:
             raise ValueError(str(e)) from None

@@ -215,3 +215,37 @@ def test_validate_says_a_predictions_file_holds_predictions(tmp_path, make_synth
     result = runner.invoke(app, ["validate", str(pred)])
     assert result.exit_code == 0, result.output
     assert "holds predictions of openloop in qhat_*" in result.output.replace("\n", " ")
+
+
+def test_evaluate_reports_the_coverage_of_a_predictions_files_qstd(
+    tmp_path, make_synthetic_dataset
+):
+    """A predictions file with qstd_* (as predict writes for a network with a std) is scored
+    for coverage like the network itself; without qstd_* it has no uncertainty entry."""
+    from gripstate.dataset.schema import std_columns
+
+    ds = make_synthetic_dataset(n_grasps=4)
+    csv = tmp_path / "data.csv"
+    ds.frame.to_csv(csv, index=False)
+    pred = tmp_path / "pred.csv"
+    assert (
+        runner.invoke(app, ["predict", "analytical", str(csv), "--out", str(pred)]).exit_code == 0
+    )
+    frame = load_dataset(pred).frame
+    hat, truth = estimate_columns(ds.hand), ds.hand.q_columns
+    err = np.abs(frame[hat].to_numpy() - frame[truth].to_numpy())
+    frame[std_columns(ds.hand)] = np.where(np.isfinite(err), 1e6, np.nan)  # covers everything
+    with_std = tmp_path / "with_std.csv"
+    frame.to_csv(with_std, index=False)
+    out = tmp_path / "report"
+    result = runner.invoke(
+        app,
+        ["evaluate", "--data", str(csv), "--no-figures", "--bootstrap", "20", "-e",
+         str(with_std), "-e", str(pred), "--out", str(out)],
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    unc = json.loads((out / "metrics.json").read_text())["uncertainty"]["estimators"]
+    assert len(unc) == 1  # only the file with qstd_*
+    (entry,) = unc.values()
+    assert entry["n_samples"] > 0
+    assert entry["coverage"]["pooled"] == pytest.approx([1.0] * len(entry["coverage"]["levels"]))

@@ -23,7 +23,7 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results"
-FILES = ("README.md", "docs/networks.md", "docs/evaluation.md")
+FILES = ("README.md", "docs/networks.md", "docs/evaluation.md", "docs/hardware.md")
 MARKER = re.compile(r"(<!-- metrics:([\w.\-]+) -->)(.*?)(<!-- /metrics -->)", re.DOTALL)
 PARTS = ("whole_motion", "end_state")
 
@@ -259,7 +259,33 @@ def stream_table(res: dict[str, Any]) -> str:
     return "\n" + "\n".join(lines) + "\n"
 
 
+LIVE_CONDITIONS = {"quiet": "as is (no burner)", "cpu_burner": "+ CPU burner"}
+
+
+def live_table(res: dict[str, Any]) -> str:
+    """benchmarks/bench_live_ticks.py's JSON: one row per condition (tick, estimator and I/O
+    p50 / p99, late and missing ticks), with the goal's verdict."""
+    lines = [
+        "| condition | load (1 min) | tick p50 / p99 ms | estimator p50 / p99 ms | "
+        "I/O p50 / p99 ms | late | missing | samples | goal (p99 <= 2 ms, no late tick) |",
+        "|" + "---|" * 9,
+    ]
+    for cond, r in res["conditions"].items():
+        met = r["tick_p99_ms"] <= 2.0 and r["late"] == 0
+        lines.append(
+            f"| {LIVE_CONDITIONS.get(cond, cond)} | {r['load_average_1_5_15_before'][0]:.1f} | "
+            f"{r['tick_p50_ms']:.2f} / {r['tick_p99_ms']:.2f} | "
+            f"{r['estimator_p50_ms']:.3f} / {r['estimator_p99_ms']:.3f} | "
+            f"{r['io_p50_ms']:.2f} / {r['io_p99_ms']:.2f} | {r['late']} | {r['missing']} | "
+            f"{r['samples']} of {r['expected_samples']} | {'met' if met else 'missed'} |"
+        )
+    lines += ["", f"(`{res['command']}`; {res['gripper']}, {res['cpus']} cores)"]
+    return "\n" + "\n".join(lines) + "\n"
+
+
 RENDERERS: dict[str, tuple[str, Callable[[dict[str, Any]], str]]] = {
+    "live.analytical": ("live_ticks_analytical", live_table),
+    "live.gripstate": ("live_ticks_gripstate", live_table),
     "bench.stream": ("bench_stream", stream_table),
     "paper.table": ("paper", table),
     "paper.findings": ("paper", findings),

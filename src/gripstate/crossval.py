@@ -8,7 +8,10 @@
 The networks of one seed are independent jobs; ``workers`` of them train at once in separate
 processes, each with ``cores // workers`` torch threads (the recurrent steps of these small
 networks use two threads poorly, so two one-thread jobs finish sooner than one after the other;
-``benchmarks/bench_crossval.py`` measures it). Fixed estimators (open loop, analytical) have
+``benchmarks/bench_crossval.py`` measures it). With ``executor="ray"`` each network is one Ray
+task asking for its torch threads as CPUs, on a local Ray (``workers x threads`` CPUs) or on a
+cluster (``address``; the run folders must be on a filesystem its nodes share); the results
+are the local executor's for the same seed. Fixed estimators (open loop, analytical) have
 nothing to train and predict every grasp once.
 
 Output folder::
@@ -43,6 +46,8 @@ import numpy as np
 from gripstate.dataset.io import Dataset, atomic_write_text
 from gripstate.dataset.sequences import fold_grasps
 from gripstate.estimators.base import Estimator
+from gripstate.ray_tasks import check_executor, where
+from gripstate.redact import redact
 
 __all__ = [
     "CrossValConfig",
@@ -198,8 +203,17 @@ class CrossValConfig:
         seeds: N, training seeds; seed s draws its own partition and initial weights.
         by_object: folds of whole objects (every test object unseen in its fold's training).
         seed: the first seed (partition and training seeds are ``seed .. seed + seeds - 1``).
-        workers: networks trained at once, each in its own process.
-        threads: torch threads per worker (0: the machine's cores divided by ``workers``).
+        workers: networks trained at once, each in its own process (with ``executor="ray"``
+            and no ``address``: the local Ray gets ``workers x threads`` CPUs).
+        threads: torch threads per network (0: the machine's cores divided by ``workers``; on a
+            Ray cluster, ``address`` given: 1).
+        executor: ``"local"`` (this machine's processes) or ``"ray"`` (one Ray task per
+            network, asking for ``threads`` CPUs; see :mod:`gripstate.ray_tasks`). The results
+            do not depend on it.
+        address: a Ray cluster to run on (``"ray"`` only; None starts a local Ray). Its nodes
+            need the same gripstate installed and must see ``out_dir`` at the same path (a
+            shared filesystem): the run folders are written where the local executor writes
+            them. Saved with its password masked.
     """
 
     folds: int = 5
@@ -208,6 +222,8 @@ class CrossValConfig:
     seed: int = 0
     workers: int = 1
     threads: int = 0
+    executor: str = "local"
+    address: str | None = None
 
     def __post_init__(self) -> None:
         if not (isinstance(self.folds, int) and self.folds >= 2):
@@ -218,12 +234,21 @@ class CrossValConfig:
             raise ValueError(f"workers: expected an integer >= 1, got {self.workers!r}")
         if not (isinstance(self.threads, int) and self.threads >= 0):
             raise ValueError(f"threads: expected an integer >= 0, got {self.threads!r}")
+        check_executor(self.executor, self.address, need_ray=False)
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        """The fields as stored in ``folds.json`` (the address with its password masked)."""
+        d = dataclasses.asdict(self)
+        d["address"] = None if self.address is None else redact(self.address)
+        return d
 
     def torch_threads(self) -> int:
-        return self.threads or max(1, (os.cpu_count() or 1) // self.workers)
+        """Torch threads (and, on Ray, CPUs) of each network's training."""
+        if self.threads:
+            return self.threads
+        if self.executor == "ray" and self.address:
+            return 1  # a cluster's nodes are not this machine: one-thread tasks fit any node
+        return max(1, (os.cpu_count() or 1) // self.workers)
 
 
 def _die_with_parent() -> None:
@@ -241,7 +266,7 @@ def _train_job(
     data_source: str, config: dict[str, Any], run_dir: str, train_ids: list[str],
     test_ids: list[str], threads: int, resume: bool, dataset: Dataset | None = None,
 ) -> dict[str, Any]:  # fmt: skip
-    """One network on one fold (runs in a worker process, or inline with one worker)."""
+    """One network on one fold (in a worker process, a Ray task, or inline with one worker)."""
     import torch
 
     from gripstate.dataset.io import load_dataset
@@ -260,6 +285,49 @@ def _train_job(
         "seconds": time.perf_counter() - t0,
         "cpu_seconds": time.process_time() - c0,
     }
+
+
+def _train_on_ray(
+    jobs: list[tuple],
+    args: list[tuple],
+    dataset: Dataset,
+    cv: CrossValConfig,
+    threads: int,
+    finished: Callable[[tuple, dict[str, Any]], None],
+) -> None:
+    """Every job as one Ray task of ``threads`` CPUs; ``finished(job, result)`` as each ends.
+
+    The dataset goes into Ray's object store once (the tasks need no copy of its files); the
+    run folders are the local executor's, as absolute paths (a cluster's nodes must see them).
+    Jobs are submitted longest first; Ray runs as many at once as it has CPUs for. A failure or
+    an interrupt cancels the tasks still queued or running.
+    """
+    from gripstate.ray_tasks import cancel, largest_node_cpus, ray_result, ray_session
+
+    if not jobs:
+        return
+    with ray_session(cv.address, cv.workers * threads) as ray:
+        biggest = largest_node_cpus(ray)
+        if biggest < threads:
+            raise ValueError(
+                f"--executor ray: each network asks for {threads} CPU(s) (its torch threads), "
+                f"but the largest node of {where(cv.address)} has {biggest:g}; ask for fewer "
+                "threads (CrossValConfig.threads)"
+            )
+        task = ray.remote(num_cpus=threads, max_retries=0)(_train_job)
+        data_ref = ray.put(dataset)  # a top-level argument: Ray hands the task the dataset
+        pending: dict[Any, tuple] = {}
+        try:
+            for j, a in zip(jobs, args, strict=True):
+                source, config, run_dir, *rest = a
+                run_dir = str(Path(run_dir).resolve())
+                pending[task.remote(source, config, run_dir, *rest, dataset=data_ref)] = j
+            while pending:
+                done, _ = ray.wait(list(pending), num_returns=1)
+                for ref in done:
+                    finished(pending.pop(ref), ray_result(ray, ref))
+        finally:
+            cancel(ray, pending)
 
 
 def cross_validate(
@@ -282,7 +350,7 @@ def cross_validate(
         trainable: name -> :class:`gripstate.training.config.RunConfig`, trained per fold;
             each seed's training seed replaces the config's.
         out_dir: the output folder (see the module docstring).
-        cv: folds, seeds, by object, workers.
+        cv: folds, seeds, by object, workers, executor (local processes or Ray tasks).
         eval_config: :class:`gripstate.evaluation.EvaluationConfig` (its seed is the bootstrap's).
         resume: reuse finished runs in ``out_dir`` and continue interrupted ones; the folds
             must be the ones stored in ``folds.json``.
@@ -297,6 +365,7 @@ def cross_validate(
     )
     from gripstate.evaluation.progress import Ticker
 
+    check_executor(cv.executor, cv.address)  # Ray missing: refused before anything is written
     out = Path(out_dir)
     say = log or (lambda _s: None)
     ids = dataset.grasp_ids
@@ -336,11 +405,14 @@ def cross_validate(
             )
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(folds_path, json.dumps(record, indent=1))
+    if cv.executor == "ray":
+        how = f"as Ray tasks on {where(cv.address)}, {cv.torch_threads()} CPU(s) each"
+    else:
+        how = f"{cv.workers} worker(s) x {cv.torch_threads()} thread(s)"
     say(
         f"cross-validation: {cv.folds} folds of whole {'objects' if cv.by_object else 'grasps'}"
         f" x {cv.seeds} seed(s), {len(trainable)} network(s) to train per fold "
-        f"({cv.seeds * cv.folds * len(trainable)} runs), {cv.workers} worker(s) x "
-        f"{cv.torch_threads()} thread(s)"
+        f"({cv.seeds * cv.folds * len(trainable)} runs), {how}"
     )
 
     # 2. train every network on every fold
@@ -363,12 +435,17 @@ def cross_validate(
     threads = cv.torch_threads()
     args = [(str(dataset.source), j[3].to_dict(), j[4], j[5], j[6], threads, resume) for j in jobs]
     with Ticker(len(jobs), progress and bool(jobs), "cross-validate") as bar:
-        if cv.workers == 1 or len(jobs) <= 1:
+
+        def finished(j: tuple, r: dict[str, Any]) -> None:
+            timing[j[2]]["seconds"] += r["seconds"]
+            timing[j[2]]["cpu_seconds"] += r["cpu_seconds"]
+            bar.tick(f"seed {j[0]} fold {j[1]} {j[2]}")
+
+        if cv.executor == "ray":
+            _train_on_ray(jobs, args, dataset, cv, threads, finished)
+        elif cv.workers == 1 or len(jobs) <= 1:
             for j, a in zip(jobs, args, strict=True):
-                r = _train_job(*a, dataset=dataset)
-                timing[j[2]]["seconds"] += r["seconds"]
-                timing[j[2]]["cpu_seconds"] += r["cpu_seconds"]
-                bar.tick(f"seed {j[0]} fold {j[1]} {j[2]}")
+                finished(j, _train_job(*a, dataset=dataset))
         else:
             import multiprocessing as mp
 
@@ -378,11 +455,7 @@ def cross_validate(
             ) as pool:
                 futures = {pool.submit(_train_job, *a): j for j, a in zip(jobs, args, strict=True)}
                 for fut in as_completed(futures):
-                    j = futures[fut]
-                    r = fut.result()
-                    timing[j[2]]["seconds"] += r["seconds"]
-                    timing[j[2]]["cpu_seconds"] += r["cpu_seconds"]
-                    bar.tick(f"seed {j[0]} fold {j[1]} {j[2]}")
+                    finished(futures[fut], fut.result())
     train_wall = time.perf_counter() - t_train
 
     # 3. out-of-fold predictions
@@ -430,6 +503,7 @@ def cross_validate(
         "training_seeds": [cv.seed + s for s in range(cv.seeds)],
         "workers": cv.workers,
         "threads_per_worker": threads,
+        "executor": cv.executor,
         "folds_file": str(folds_path),
         "train_wall_seconds": train_wall,
         "train": timing,

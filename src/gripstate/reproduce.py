@@ -33,6 +33,8 @@ from typing import Any
 from gripstate.dataset.io import Dataset, atomic_write_text, load_dataset, read_metadata
 from gripstate.dataset.sequences import split_grasps
 from gripstate.provenance import versions
+from gripstate.ray_tasks import check_executor
+from gripstate.redact import redact
 
 __all__ = ["ReproduceConfig", "reproduce", "QUICK_OBJECTS"]
 
@@ -71,6 +73,10 @@ class ReproduceConfig:
             (:mod:`gripstate.crossval`).
         seeds: with ``folds``: training seeds, each with its own partition.
         train_workers: with ``folds``: networks trained at once, in separate processes.
+        executor: with ``folds``: where the networks train, ``"local"`` (processes) or
+            ``"ray"`` (one Ray task per network; see :class:`gripstate.crossval.CrossValConfig`).
+        address: with ``executor="ray"``: a Ray cluster (None: a local Ray on
+            ``train_workers`` x threads CPUs); saved with its password masked.
     """
 
     data: str | None = None
@@ -89,6 +95,8 @@ class ReproduceConfig:
     folds: int = 0
     seeds: int = 1
     train_workers: int = 1
+    executor: str = "local"
+    address: str | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -113,6 +121,9 @@ class ReproduceConfig:
             raise ValueError("seeds and train_workers need folds >= 2 (cross-validation)")
         if self.folds and self.tune_trials:
             raise ValueError("tune_trials: tuning inside cross-validation folds is not supported")
+        check_executor(self.executor, self.address, need_ray=False)
+        if not self.folds and (self.executor != "local" or self.address):
+            raise ValueError("executor and address need folds >= 2 (cross-validation)")
 
     @classmethod
     def quick(cls, **overrides: Any) -> ReproduceConfig:
@@ -121,7 +132,9 @@ class ReproduceConfig:
         return cls(**{**base, **overrides})
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        d = dataclasses.asdict(self)
+        d["address"] = None if self.address is None else redact(self.address)
+        return d
 
 
 def _say(log: Callable[[str], None] | None, text: str) -> None:
@@ -165,7 +178,7 @@ def _load_or_simulate(
 
 
 #: Config fields that may change on --resume: how, not what, is computed (or only adds work).
-RESUME_FREE_FIELDS = frozenset({"workers", "n_bootstrap", "models"})
+RESUME_FREE_FIELDS = frozenset({"workers", "n_bootstrap", "models", "executor", "address"})
 
 
 def _check_resume(stored: dict[str, Any] | None, new: dict[str, Any], where: Path) -> None:
@@ -293,6 +306,8 @@ def reproduce(
     out = Path(out_dir)
     if cfg.data is not None and not Path(cfg.data).exists():
         raise FileNotFoundError(f"{cfg.data}: no such dataset")
+    if cfg.folds:
+        check_executor(cfg.executor, cfg.address)  # Ray missing: refused before any stage
     check_output_folder(
         out,
         "gripstate reproduce",
@@ -447,6 +462,8 @@ def _cross_validated(
         by_object=cfg.split_by_object,
         seed=cfg.seed,
         workers=cfg.train_workers,
+        executor=cfg.executor,
+        address=cfg.address,
     )
     fixed = {n: load_estimator(n, dataset.hand) for n in ("openloop", "analytical")}
     trainable = {m: preset(m, epochs=cfg.epochs) for m in cfg.models}

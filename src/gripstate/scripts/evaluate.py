@@ -150,12 +150,24 @@ def evaluate(
     epochs: int = typer.Option(None, help="With --folds: epochs per network (default: its own)."),
     workers: int = typer.Option(1, help="With --folds: networks trained at once (processes)."),
     resume: bool = typer.Option(False, help="With --folds: continue an interrupted run in --out."),
+    executor: str = typer.Option(
+        "local",
+        help="With --folds: where the networks train: local (--workers processes) or ray (one "
+        "Ray task per network, as many CPUs as its torch threads; a local Ray on this "
+        "machine's cores unless --address). Same results for the same seed.",
+    ),
+    address: str = typer.Option(
+        None,
+        help="With --executor ray: a running Ray cluster's address (default: start a local "
+        "Ray). Its nodes need the same gripstate and must see --out at the same path (a shared "
+        "filesystem): the run folders are written there.",
+    ),
 ) -> None:
     """Compare estimators on the same grasps: Table II, Fig. 6-9, the paper's findings."""
     if folds:
         _cross_validate(
             runs, data, estimator, out, kind, bootstrap, seed, figures, overwrite, folds, seeds,
-            split_by_object, model, epochs, workers, resume,
+            split_by_object, model, epochs, workers, resume, executor, address,
         )  # fmt: skip
         return
     if seeds != 1 or split_by_object or model or workers != 1 or resume:
@@ -163,6 +175,9 @@ def evaluate(
             raise ValueError(
                 "--seeds, --split-by-object, --model, --workers and --resume need --folds K"
             )
+    if executor != "local" or address:
+        with user_errors():
+            raise ValueError("--executor and --address need --folds K (they place its training)")
     from gripstate.dataset.io import load_dataset
     from gripstate.dataset.schema import DatasetError, estimate_columns
     from gripstate.dataset.summary import unobserved_joints
@@ -305,21 +320,24 @@ def _check_crossval_folder(
 
 def _cross_validate(
     runs, data, estimator, out, kind, bootstrap, seed, figures, overwrite, folds, seeds,
-    split_by_object, model, epochs, workers, resume,
+    split_by_object, model, epochs, workers, resume, executor="local", address=None,
 ) -> None:  # fmt: skip
     from gripstate.crossval import CrossValConfig, cross_validate
     from gripstate.dataset.io import load_dataset
     from gripstate.estimators import load_estimator
     from gripstate.evaluation import EvaluationConfig
+    from gripstate.ray_tasks import check_executor
     from gripstate.training.config import load_config, preset
 
     with user_errors():
+        check_executor(executor, address)  # Ray missing: one line, before any work
         _check_crossval_folder(out, resume, overwrite, (data, *(runs or [])), delete=False)
         if kind:
             raise ValueError("--kind is not used with --folds: each network records its kind")
         cv = CrossValConfig(
-            folds=folds, seeds=seeds, by_object=split_by_object, seed=seed, workers=workers
-        )
+            folds=folds, seeds=seeds, by_object=split_by_object, seed=seed, workers=workers,
+            executor=executor, address=address,
+        )  # fmt: skip
         ds = load_dataset(data)
         fixed = {}
         for spec in estimator or ([] if (runs or model) else ["openloop", "analytical"]):

@@ -35,6 +35,18 @@ def reproduce(
     train_workers: int = typer.Option(
         1, "--train-workers", help="With --folds: networks trained at once (processes)."
     ),
+    executor: str = typer.Option(
+        "local",
+        help="With --folds: where the networks train: local (--train-workers processes) or ray "
+        "(one Ray task per network, as many CPUs as its torch threads; a local Ray on this "
+        "machine's cores unless --address). Same results for the same seed.",
+    ),
+    address: str = typer.Option(
+        None,
+        help="With --executor ray: a running Ray cluster's address (default: start a local "
+        "Ray). Its nodes need the same gripstate and must see --out at the same path (a shared "
+        "filesystem): the run folders are written there.",
+    ),
     resume: bool = typer.Option(False, help="Continue an interrupted job in --out."),
     overwrite: bool = typer.Option(
         False,
@@ -45,10 +57,12 @@ def reproduce(
     no_progress: bool = typer.Option(False, "--no-progress", help="No progress bars."),
 ) -> None:
     """Simulate the experiment, train every estimator, evaluate and write the report."""
+    from gripstate.ray_tasks import check_executor
     from gripstate.reproduce import ReproduceConfig
     from gripstate.reproduce import reproduce as run
 
     with user_errors():
+        check_executor(executor, address)  # Ray missing: one line, before any work
         kwargs = dict(
             data=None if data is None else str(data),
             grasps_per_object=grasps_per_object,
@@ -62,6 +76,8 @@ def reproduce(
             folds=folds,
             seeds=seeds,
             train_workers=train_workers,
+            executor=executor,
+            address=address,
         )
         if quick:
             kwargs = {k: v for k, v in kwargs.items() if k != "epochs" or v is not None}

@@ -12,7 +12,8 @@ every executor gives the same data for the same seed.
 * ``ray``: one Ray task per grasp (1 CPU each). With no ``address`` a local Ray is started on
   ``workers`` CPUs (no dashboard) and shut down afterwards; ``address`` connects to a running
   cluster, whose nodes need the same gripstate installed. Ray is an optional extra
-  (``pip install 'gripstate[ray]'``), imported only here and only when asked for.
+  (``pip install 'gripstate[ray]'``), imported only when asked for; starting, joining and
+  leaving Ray is :mod:`gripstate.ray_tasks`'s, shared with the cross-validation sweep.
 """
 
 from __future__ import annotations
@@ -22,13 +23,13 @@ from collections.abc import Iterator
 from typing import TYPE_CHECKING
 
 from gripstate.hand import Hand
+from gripstate.ray_tasks import EXECUTORS, import_ray
+from gripstate.ray_tasks import check_executor as check_choice
 
 if TYPE_CHECKING:
     from gripstate.sim.experiment import ExperimentConfig, GraspPlan, GraspResult
 
 __all__ = ["EXECUTORS", "check_executor", "run_grasps"]
-
-EXECUTORS = ("local", "ray")
 
 
 def _die_with_parent() -> None:
@@ -95,41 +96,22 @@ def _ray(
     workers: int,
     address: str | None,
 ) -> Iterator[GraspResult]:
-    try:
-        import ray
-        from ray.exceptions import RayTaskError
-    except ImportError:
-        raise ValueError(
-            "--executor ray: Ray is not installed here (pip install 'gripstate[ray]')"
-        ) from None
-    started = False
-    if not ray.is_initialized():
-        kwargs = {"include_dashboard": False, "log_to_driver": False}
-        if address:
-            ray.init(address=address, **kwargs)
-        else:
-            ray.init(num_cpus=workers, **kwargs)
-        started = True
-    try:
+    from gripstate.ray_tasks import cancel, ray_result, ray_session
+
+    with ray_session(address, workers) as ray:
         task = ray.remote(num_cpus=1)(_grasp)  # top-level object refs are resolved
         cfg_ref, hand_ref = ray.put(config), ray.put(hand)
         window = 2 * max(1, int(ray.available_resources().get("CPU", workers)))
         todo = iter(plans)
         running = [task.remote(cfg_ref, hand_ref, p) for p in _take(todo, window)]
-        while running:
-            done, running = ray.wait(running, num_returns=1)
-            running += [task.remote(cfg_ref, hand_ref, p) for p in _take(todo, len(done))]
-            for ref in done:
-                try:
-                    yield ray.get(ref)
-                except RayTaskError as e:
-                    cause = getattr(e, "cause", None)
-                    if isinstance(cause, ValueError):
-                        raise cause from None
-                    raise
-    finally:
-        if started:
-            ray.shutdown()
+        try:
+            while running:
+                done, running = ray.wait(running, num_returns=1)
+                running += [task.remote(cfg_ref, hand_ref, p) for p in _take(todo, len(done))]
+                for ref in done:
+                    yield ray_result(ray, ref)
+        finally:
+            cancel(ray, running)  # stopped early: a cluster's tasks do not outlive the run
 
 
 def _take(it: Iterator, n: int) -> list:
@@ -143,19 +125,11 @@ def _take(it: Iterator, n: int) -> list:
 
 def check_executor(executor: str, workers: int, address: str | None) -> None:
     """Refuse a bad executor choice before anything is simulated or written."""
-    if executor not in EXECUTORS:
-        raise ValueError(f"--executor: expected one of {EXECUTORS}, got {executor!r}")
+    check_choice(executor, address, need_ray=False)
     if not isinstance(workers, int) or workers < 1:
         raise ValueError(f"--workers: expected an integer >= 1, got {workers!r}")
-    if address and executor != "ray":
-        raise ValueError("--address: only with --executor ray")
     if executor == "ray":
-        try:
-            import ray  # noqa: F401 - only to know it is there
-        except ImportError:
-            raise ValueError(
-                "--executor ray: Ray is not installed here (pip install 'gripstate[ray]')"
-            ) from None
+        import_ray()
 
 
 def run_grasps(

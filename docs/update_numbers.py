@@ -164,18 +164,29 @@ def timing(res: dict[str, Any]) -> str:
     sys.path.insert(0, str(ROOT / "src"))
     from gripstate.training.config import PRESETS
 
-    train = (res["protocol"] or {}).get("train") or {}
-    parts, total = [], 0.0
+    protocol = res["protocol"] or {}
+    train = protocol.get("train") or {}
+    parts, total, at_presets = [], 0.0, True
     for name, t in train.items():
         e = res["estimators"][name].get("epochs")
         full = PRESETS[name].train.epochs if name in PRESETS else e
+        at_presets = at_presets and e == full
         cpu_full = t["cpu_seconds"] * (full / e if e else 1.0)
         total += cpu_full
         parts.append(f"{name} {t['cpu_seconds']:.0f} CPU s at {e} epochs")
+    text = "training took " + ", ".join(parts)
+    wall = protocol.get("train_wall_seconds")
+    if at_presets and wall is not None:
+        w = protocol.get("workers", 1)
+        verdict = "met" if wall < 40 * 60 else "missed"
+        return (
+            text + f"; {wall / 60:.1f} min of wall time on 2 cores with {w} worker(s), measured "
+            f"(goal: under 40 min, {verdict})"
+        )
     return (
-        "training took " + ", ".join(parts) + f"; at the presets' epochs that is about "
-        f"{total / 60:.0f} CPU minutes, about {total / 120:.0f} min of wall time on 2 cores with "
-        "`--train-workers 2` (extrapolated, not measured)"
+        text + f"; at the presets' epochs that is about {total / 60:.0f} CPU minutes, about "
+        f"{total / 120:.0f} min of wall time on 2 cores with `--train-workers 2` (extrapolated, "
+        "not measured)"
     )
 
 
@@ -259,7 +270,34 @@ def stream_table(res: dict[str, Any]) -> str:
     return "\n" + "\n".join(lines) + "\n"
 
 
+def stream_summary(res: dict[str, Any]) -> str:
+    """One line for the README: the default (NumPy) step's p99 against the goals, both loads."""
+    out = []
+    for load, r in res["results"].items():
+        parts = []
+        for name, goal in (("entire-hand", 50.0), ("gripstate", 150.0)):
+            p99 = r[f"{name}/numpy"]["p99_us"]
+            parts.append(
+                f"{name} {p99:.0f} µs (goal {goal:.0f}, {'met' if p99 <= goal else 'missed'})"
+            )
+        out.append(f"{load}: " + ", ".join(parts))
+    return "NumPy p99 " + "; ".join(out)
+
+
 LIVE_CONDITIONS = {"quiet": "as is (no burner)", "cpu_burner": "+ CPU burner"}
+
+
+def live_summary(res: dict[str, Any]) -> str:
+    """One line for the README: tick p99 and late ticks per condition, against the goal."""
+    parts = []
+    for cond, r in res["conditions"].items():
+        met = r["tick_p99_ms"] <= 2.0 and r["late"] == 0
+        parts.append(
+            f"{LIVE_CONDITIONS.get(cond, cond)}: tick p99 {r['tick_p99_ms']:.1f} ms, "
+            f"estimator p99 {r['estimator_p99_ms']:.2f} ms, {r['late']} late "
+            f"({'met' if met else 'missed'})"
+        )
+    return "; ".join(parts)
 
 
 def live_table(res: dict[str, Any]) -> str:
@@ -284,6 +322,8 @@ def live_table(res: dict[str, Any]) -> str:
 
 
 RENDERERS: dict[str, tuple[str, Callable[[dict[str, Any]], str]]] = {
+    "bench.stream.summary": ("bench_stream", stream_summary),
+    "live.summary": ("live_ticks_gripstate", live_summary),
     "live.analytical": ("live_ticks_analytical", live_table),
     "live.gripstate": ("live_ticks_gripstate", live_table),
     "bench.stream": ("bench_stream", stream_table),

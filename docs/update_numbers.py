@@ -226,6 +226,45 @@ def ablation_comparison(res: dict[str, Any]) -> str:
     return "\n" + "\n".join(lines) + "\n"
 
 
+def ablation_goals(res: dict[str, Any]) -> str:
+    """Issue 8's goals on the development worlds, judged from the held-out folds: by grasp,
+    gripstate's network has the lowest whole-motion mean on every world and no paired
+    difference fails; by object, it is no worse than the analytical model (its paired
+    difference does not fail)."""
+    lines = []
+    for w, splits in res["worlds"].items():
+        g = splits.get("grasp")
+        if g is not None:
+            means = {n: t["whole_motion"]["mean"] for n, t in g["test"].items()}
+            best = min(means, key=means.get)
+            fails = [
+                f"{n} ({p.replace('_', ' ')})"
+                for n, d in g["differences"].items()
+                for p, v in d.items()
+                if v["verdict"] == "fails"
+            ]
+            ok = best == "gripstate" and not fails
+            lines.append(
+                f"- {w}, by grasp: lowest whole-motion mean {best} ({_r(means[best])}); "
+                f"differences that fail: {', '.join(fails) or 'none'}: "
+                f"**{'met' if ok else 'missed'}**"
+            )
+        o = splits.get("object")
+        if o is not None and "analytical" in o["differences"]:
+            d = o["differences"]["analytical"]
+            verdicts = {p: v["verdict"] for p, v in d.items()}
+            ok = all(v != "fails" for v in verdicts.values())
+            lines.append(
+                f"- {w}, by object: gripstate minus analytical "
+                + ", ".join(
+                    f"{p.replace('_', ' ')} {d[p]['difference']:+.3f} {_dci(d[p]['ci'])} {v}"
+                    for p, v in verdicts.items()
+                )
+                + f": **{'met' if ok else 'missed'}**"
+            )
+    return "\n" + "\n".join(lines) + "\n"
+
+
 def ablation_command(res: dict[str, Any]) -> str:
     asked = res["command"].split("--worlds ", 1)[1].split()[0].split(",")
     done = [w for w in asked if w in res["worlds"]]
@@ -339,6 +378,7 @@ RENDERERS: dict[str, tuple[str, Callable[[dict[str, Any]], str]]] = {
     "ablation.validation": ("ablation", ablation_validation),
     "ablation.comparison": ("ablation", ablation_comparison),
     "ablation.command": ("ablation", ablation_command),
+    "ablation.goals": ("ablation", ablation_goals),
 }
 
 

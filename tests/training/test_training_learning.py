@@ -191,7 +191,24 @@ def test_training_uncertainty_head_predicts_a_positive_std_in_batch_and_live(
     np.testing.assert_allclose(stream.last_std, std[0, 0], rtol=1e-4)
 
 
+def test_bfloat16_on_a_cpu_without_it_is_one_clear_error(make_synthetic_dataset, monkeypatch):
+    from gripstate.training import loop
+    from gripstate.training.loop import FitState, fit
+
+    monkeypatch.setattr(loop, "bfloat16_supported", lambda device: False)
+    ds = make_synthetic_dataset(n_grasps=2, seed=1)
+    cfg = preset("entire-hand", epochs=2, val_fraction=0.0, precision="bfloat16")
+    est, fit_t, _, _ = prepare(ds, cfg, ds.grasp_ids, torch.device("cpu"))
+    opt = torch.optim.Adam(est.model.parameters())
+    with pytest.raises(ValueError, match="train.precision: bfloat16 needs"):
+        fit(est.model, opt, fit_t, None, cfg.train, FitState(), None, torch.Generator())
+
+
 def test_training_bfloat16_autocast_trains_and_keeps_float32_weights(make_synthetic_dataset):
+    from gripstate.training.loop import bfloat16_supported
+
+    if not bfloat16_supported(torch.device("cpu")):
+        pytest.skip("this CPU has no bfloat16 LSTM in oneDNN (AVX-512 BF16 / AMX)")
     ds = make_synthetic_dataset(n_grasps=3, seed=1)
     cfg = preset("entire-hand", epochs=40, lr=0.01, val_fraction=0.0, precision="bfloat16")
     est, fit_t, _, _ = prepare(ds, cfg, ds.grasp_ids, torch.device("cpu"))

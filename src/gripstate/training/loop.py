@@ -305,6 +305,28 @@ def evaluate(model: torch.nn.Module, data: SplitTensors, kind: str) -> tuple[flo
     return loss / max(n, 1.0), err / max(n, 1.0)
 
 
+def bfloat16_supported(device: torch.device) -> bool:
+    """Whether bfloat16 autocast can run the recurrent layers on ``device``: on a CPU, oneDNN
+    needs AVX-512 BF16 or AMX (without them torch's LSTM fails inside oneDNN with "could not
+    create a primitive descriptor"); other devices are left to torch."""
+    if device.type != "cpu":
+        return True
+    probe = getattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", None)
+    try:
+        return bool(probe()) if probe is not None else True
+    except RuntimeError:
+        return True
+
+
+def check_precision(cfg: TrainConfig, device: torch.device) -> None:
+    """Raise ValueError (one line, naming the field) when ``cfg.precision`` cannot run here."""
+    if cfg.precision == "bfloat16" and not bfloat16_supported(device):
+        raise ValueError(
+            "train.precision: bfloat16 needs a CPU with AVX-512 BF16 or AMX (oneDNN has no "
+            "bfloat16 LSTM on this one); use float32"
+        )
+
+
 def fit(
     model: torch.nn.Module,
     opt: torch.optim.Optimizer,
@@ -327,6 +349,7 @@ def fit(
     """
     import time
 
+    check_precision(cfg, train.x.device)
     model.train()
     n_total = train.n_targets
     check = val if val is not None else train

@@ -197,10 +197,9 @@ def main() -> None:
     from gripstate.provenance import versions
 
     a.out.mkdir(parents=True, exist_ok=True)
-    all_models = variants(a.epochs, a.epoch_scale)
-    if a.variants:
-        all_models = {n: all_models[n] for n in a.variants.split(",")}
-    compare = {n: variants(a.epochs, a.epoch_scale)[n] for n in a.compare.split(",")}
+    every = variants(a.epochs, a.epoch_scale)
+    all_models = {n: every[n] for n in a.variants.split(",")} if a.variants else every
+    compare = {n: every[n] for n in a.compare.split(",")}
     budget = f"--epochs {a.epochs}" if a.epochs is not None else f"--epoch-scale {a.epoch_scale:g}"
     record: dict[str, Any] = {
         "command": f"python benchmarks/ablation.py --out OUT --folds {a.folds} "

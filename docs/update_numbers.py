@@ -326,15 +326,18 @@ def stream_summary(res: dict[str, Any]) -> str:
 LIVE_CONDITIONS = {"quiet": "as is (no burner)", "cpu_burner": "+ CPU burner"}
 
 
+def _live_goal(r: dict[str, Any]) -> str:
+    """Issue 10's live goal on one condition: tick p99 <= 2 ms and no late tick."""
+    return "met" if r["tick_p99_ms"] <= 2.0 and r["late"] == 0 else "missed"
+
+
 def live_summary(res: dict[str, Any]) -> str:
     """One line for the README: tick p99 and late ticks per condition, against the goal."""
     parts = []
     for cond, r in res["conditions"].items():
-        met = r["tick_p99_ms"] <= 2.0 and r["late"] == 0
         parts.append(
             f"{LIVE_CONDITIONS.get(cond, cond)}: tick p99 {r['tick_p99_ms']:.1f} ms, "
-            f"estimator p99 {r['estimator_p99_ms']:.2f} ms, {r['late']} late "
-            f"({'met' if met else 'missed'})"
+            f"estimator p99 {r['estimator_p99_ms']:.2f} ms, {r['late']} late ({_live_goal(r)})"
         )
     return "; ".join(parts)
 
@@ -348,13 +351,12 @@ def live_table(res: dict[str, Any]) -> str:
         "|" + "---|" * 9,
     ]
     for cond, r in res["conditions"].items():
-        met = r["tick_p99_ms"] <= 2.0 and r["late"] == 0
         lines.append(
             f"| {LIVE_CONDITIONS.get(cond, cond)} | {r['load_average_1_5_15_before'][0]:.1f} | "
             f"{r['tick_p50_ms']:.2f} / {r['tick_p99_ms']:.2f} | "
             f"{r['estimator_p50_ms']:.3f} / {r['estimator_p99_ms']:.3f} | "
             f"{r['io_p50_ms']:.2f} / {r['io_p99_ms']:.2f} | {r['late']} | {r['missing']} | "
-            f"{r['samples']} of {r['expected_samples']} | {'met' if met else 'missed'} |"
+            f"{r['samples']} of {r['expected_samples']} | {_live_goal(r)} |"
         )
     lines += ["", f"(`{res['command']}`; {res['gripper']}, {res['cpus']} cores)"]
     return "\n" + "\n".join(lines) + "\n"

@@ -11,6 +11,13 @@ from rich.markup import escape
 from gripstate.console import console
 from gripstate.redact import redact
 
+#: ``--address`` help of the cross-validation commands (evaluate and reproduce ``--folds``).
+RAY_ADDRESS_HELP = (
+    "With --executor ray: a running Ray cluster's address (default: start a local Ray). Its "
+    "nodes need the same gripstate and must see --out at the same path (a shared filesystem): "
+    "the run folders are written there."
+)
+
 __all__ = ["console", "user_errors", "redact", "check_data_rate"]
 
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from gripstate.scripts._common import check_data_rate, console, user_errors
+from gripstate.scripts._common import RAY_ADDRESS_HELP, check_data_rate, console, user_errors
 
 SPLIT_FILE = "split.json"
 
@@ -156,12 +156,7 @@ def evaluate(
         "Ray task per network, as many CPUs as its torch threads; a local Ray on this "
         "machine's cores unless --address). Same results for the same seed.",
     ),
-    address: str = typer.Option(
-        None,
-        help="With --executor ray: a running Ray cluster's address (default: start a local "
-        "Ray). Its nodes need the same gripstate and must see --out at the same path (a shared "
-        "filesystem): the run folders are written there.",
-    ),
+    address: str = typer.Option(None, help=RAY_ADDRESS_HELP),
 ) -> None:
     """Compare estimators on the same grasps: Table II, Fig. 6-9, the paper's findings."""
     if folds:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from gripstate.scripts._common import console, user_errors
+from gripstate.scripts._common import RAY_ADDRESS_HELP, console, user_errors
 
 
 def reproduce(
@@ -41,12 +41,7 @@ def reproduce(
         "(one Ray task per network, as many CPUs as its torch threads; a local Ray on this "
         "machine's cores unless --address). Same results for the same seed.",
     ),
-    address: str = typer.Option(
-        None,
-        help="With --executor ray: a running Ray cluster's address (default: start a local "
-        "Ray). Its nodes need the same gripstate and must see --out at the same path (a shared "
-        "filesystem): the run folders are written there.",
-    ),
+    address: str = typer.Option(None, help=RAY_ADDRESS_HELP),
     resume: bool = typer.Option(False, help="Continue an interrupted job in --out."),
     overwrite: bool = typer.Option(
         False,

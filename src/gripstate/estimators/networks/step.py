@@ -32,7 +32,6 @@ __all__ = [
     "step_weights",
     "initial_state",
     "network_step",
-    "combine_members",
     "hand_input",
 ]
 
@@ -188,20 +187,6 @@ def network_step(
     if w.uncertainty:
         return y[..., : w.n_out], np.clip(y[..., w.n_out :], -12.0, 8.0), new
     return y, None, new
-
-
-def combine_members(
-    mean: np.ndarray, logvar: np.ndarray | None
-) -> tuple[np.ndarray, np.ndarray | None]:
-    """The ensemble's estimate ``(B, O)`` from members' ``(K, B, O)`` (as ``RecurrentNet``):
-    the mean of the means, and the standard deviation sqrt(mean variance + variance of the
-    means) of the normalised outputs (None without uncertainty)."""
-    K = mean.shape[0]
-    mu = np.add.reduce(mean, 0) * (1.0 / K) if K > 1 else mean[0]  # faster than .mean(0)
-    if logvar is None:
-        return mu, None
-    var = (np.add.reduce(np.exp(logvar), 0) + np.add.reduce((mean - mu) ** 2, 0)) * (1.0 / K)
-    return mu, np.sqrt(var)
 
 
 def hand_input(feats: np.ndarray, layout: str, eye: np.ndarray | None = None) -> np.ndarray:

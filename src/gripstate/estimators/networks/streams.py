@@ -113,7 +113,8 @@ class NumpyStream(_LiveNetwork):
     def __init__(self, est: Any) -> None:
         super().__init__(est)
         cfg = est.config
-        self.w = est.step_weights().astype(np.float32)  # float32 like torch: 2-6x faster
+        w64 = est.step_weights()
+        self.w = w64.astype(np.float32)  # float32 like torch: 2-6x faster
         self.layout, self.residual = cfg.layout, cfg.residual
         self.rows = 1 if cfg.layout == "hand" else self.F
         self._eye = np.eye(self.F)
@@ -125,9 +126,7 @@ class NumpyStream(_LiveNetwork):
         self._fast: FastStep | None = None
         slot = None
         if cfg.cell == "lstm":
-            self._fast = FastStep(
-                est.step_weights(), self.rows, n.x_mean, n.x_std, n.y_mean, n.y_std
-            )
+            self._fast = FastStep(w64, self.rows, n.x_mean, n.x_std, n.y_mean, n.y_std)
             slot = self._fast.x_in[0]  # (B, D_in) float32: the features go straight in
         self._fast_in = None if cfg.base_estimates else FastInput(cfg, est.hand, out=slot)
         self.features = FeatureStream(cfg, est.hand) if cfg.base_estimates else None
@@ -160,40 +159,31 @@ class NumpyStream(_LiveNetwork):
             if fast is not None:
                 fast.x_in[0] = x
         F, J = self.F, self.J
+        n_out = self.w.n_out
         if fast is not None:
             y = fast.step()  # (K, B, O) rad, or (K, B, 2 O) with the log-variance; a buffer
-            n_out = self.w.n_out
             mean, logvar = y, None
             if self.w.uncertainty:
                 mean, logvar = y[..., :n_out], np.minimum(np.maximum(y[..., n_out:], -12.0), 8.0)
-            K = mean.shape[0]
-            mu = mean[0] if K == 1 else np.add.reduce(mean, 0) * (1.0 / K)  # (B, O) rad
-            q = mu.reshape(F, J)
-            src = self._src
-            if src is not None:  # variance (rad^2): mean head variance, spread of the members
-                head = None
-                if logvar is not None:
-                    head = np.add.reduce(np.exp(logvar), 0) * (1.0 / K) * self._var_unit
-                spread = None
-                if K > 1:
-                    d = mean - mu
-                    d *= d
-                    spread = np.add.reduce(d, 0) * (1.0 / K)  # (B, O) = mean.var(0)
-                var = raw_variance(src, head, spread, mu.shape)
-                self.last_std = np.sqrt(var).reshape(F, J) * self._std_scale
-        else:  # the reference step (the GRU)
+        else:  # the reference step (the GRU), its normalised outputs brought to rad
             xn = ((x - self._x_mean) / self._x_std).astype(np.float32)
-            mean, logvar, self._state = network_step(self.w, xn, self._state)  # (K, B, O)
-            K = mean.shape[0]
-            mu = mean[0] if K == 1 else np.add.reduce(mean, 0) * (1.0 / K)  # (B, O) normalised
-            q = (mu * self._y_std + self._y_mean).reshape(F, J)
-            src = self._src
-            if src is not None:
-                head = None if logvar is None else np.exp(logvar).mean(0)  # (B, O)
-                spread = mean.var(0) if K > 1 else None
-                unit = 1.0 if src == "constant" else self._y_std
-                std = np.sqrt(raw_variance(src, head, spread, mu.shape)) * unit
-                self.last_std = std.reshape(F, J) * self._std_scale
+            mean_n, logvar, self._state = network_step(self.w, xn, self._state)  # (K, B, O)
+            mean = mean_n * self._y_std + self._y_mean
+        K = mean.shape[0]
+        mu = mean[0] if K == 1 else np.add.reduce(mean, 0) * (1.0 / K)  # (B, O) rad
+        q = mu.reshape(F, J)
+        src = self._src
+        if src is not None:  # variance (rad^2): mean head variance, spread of the members
+            head = None
+            if logvar is not None:
+                head = np.add.reduce(np.exp(logvar), 0) * (1.0 / K) * self._var_unit
+            spread = None
+            if K > 1:
+                d = mean - mu
+                d *= d
+                spread = np.add.reduce(d, 0) * (1.0 / K)  # (B, O) = mean.var(0)
+            var = raw_variance(src, head, spread, mu.shape)
+            self.last_std = np.sqrt(var).reshape(F, J) * self._std_scale
         if self.residual is not None:
             q = q + base[self.residual]
         return self._finish(q)

@@ -2,7 +2,7 @@
 
 Times ``stream().step(g, c)`` (one 50 Hz sample of the whole hand) for the open-loop and
 analytical estimators and for the equal-finger, entire-hand and gripstate networks on each
-backend (torch eager, NumPy, ONNX Runtime). The streams are stepped in turn on the same
+backend (torch eager, NumPy, Numba, ONNX Runtime). The streams are stepped in turn on the same
 samples (round robin, so a burst of load hits every backend alike), over whole grasps with a
 ``reset()`` between grasps (not timed). Prints p50 / p99 in microseconds and the ratio of the
 eager torch step to each backend; with ``--load both`` (default) once on the machine as it is
@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-BACKENDS = ("torch", "numpy", "onnxruntime")
+BACKENDS = ("torch", "numpy", "numba", "onnxruntime")
 NETWORKS = ("equal-finger", "entire-hand", "gripstate")
 
 
@@ -126,6 +126,7 @@ def main() -> None:
 
     from gripstate.estimators import load_estimator
     from gripstate.estimators.networks import load_run
+    from gripstate.estimators.networks.compiled import numba_available
     from gripstate.estimators.networks.streams import onnxruntime_available
     from gripstate.hand import ROBOTIQ_3F
     from gripstate.provenance import versions
@@ -133,14 +134,17 @@ def main() -> None:
     torch.set_num_threads(args.torch_threads)
     g, c = make_inputs(8, 250)
     runs = dict(r.split("=", 1) for r in args.run)
-    backends = [b for b in BACKENDS if b != "onnxruntime" or onnxruntime_available()]
+    have = {"onnxruntime": onnxruntime_available(), "numba": numba_available()}
+    backends = [b for b in BACKENDS if have.get(b, True)]
     streams = {}
     for name in ("openloop", "analytical"):
         streams[(name, "-")] = load_estimator(name, ROBOTIQ_3F).stream()
+    default = {}
     for name in NETWORKS:
         est = load_run(runs[name]) if name in runs else preset_estimator(name, g, c)
         for b in backends:
             streams[(name, b)] = est.stream(b)
+        default[name] = est.stream("auto").backend  # what live and predict use
 
     loads = ["quiet", "burner"] if args.load == "both" else [args.load]
     results: dict = {}
@@ -192,9 +196,10 @@ def main() -> None:
                 (r for r in rows if r["estimator"] == name and r["backend"] != "torch"),
                 key=lambda r: r["p99_us"],
             )
-            auto = res[f"{name}/numpy"]
+            auto = res[f"{name}/{default[name]}"]
             print(
-                f"goal {name} p99 <= {goal:.0f} us: default (numpy) {auto['p99_us']:.1f} us "
+                f"goal {name} p99 <= {goal:.0f} us: default ({default[name]}) "
+                f"{auto['p99_us']:.1f} us "
                 f"{'met' if auto['p99_us'] <= goal else 'MISSED'}; best {best['backend']} "
                 f"{best['p99_us']:.1f} us"
             )
@@ -209,7 +214,8 @@ def main() -> None:
             "cpu_count": os.cpu_count(),
             "nice": os.nice(0),
             "processor": platform.processor() or platform.machine(),
-            "versions": versions(("gripstate", "numpy", "torch", "onnxruntime")),
+            "default_backend": default,
+            "versions": versions(("gripstate", "numpy", "torch", "numba", "onnxruntime")),
         }
         args.json.write_text(json.dumps({"meta": meta, "results": results}, indent=2) + "\n")
         print(f"\nwrote {args.json}")

@@ -176,12 +176,13 @@ def test_export_refuses_what_it_cannot_write_with_one_line(tiny_data, tiny_runs,
     assert len(r.output.strip().splitlines()) == 1
 
 
-def test_core_imports_and_streams_without_onnx(tiny_runs):
+def test_core_imports_and_streams_without_onnx_and_numba(tiny_runs):
     code = textwrap.dedent(
         f"""
         import sys
         sys.modules["onnx"] = None
         sys.modules["onnxruntime"] = None
+        sys.modules["numba"] = None  # the fast extra too: the stream falls back to NumPy
         import numpy as np
         from gripstate.estimators import load_estimator
         import gripstate.cli  # every command module imports
@@ -196,6 +197,12 @@ def test_core_imports_and_streams_without_onnx(tiny_runs):
             assert "onnxruntime" in str(e)
         else:
             raise AssertionError("no error without onnxruntime")
+        try:
+            est.stream("numba")
+        except ValueError as e:
+            assert "gripstate[fast]" in str(e)
+        else:
+            raise AssertionError("no error without numba")
         """
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)

@@ -1,6 +1,6 @@
-"""Live network streams: the NumPy, ONNX Runtime and torch eager backends are one estimator
-(they agree over whole grasps), the NumPy step never calls torch, and every output is inside
-the hand's joint limits, with what was clipped counted."""
+"""Live network streams: the NumPy, Numba, ONNX Runtime and torch eager backends are one
+estimator (they agree over whole grasps), the NumPy and Numba steps never call torch, and every
+output is inside the hand's joint limits, with what was clipped counted."""
 
 from __future__ import annotations
 
@@ -23,8 +23,13 @@ def _run_stream(stream, batch, n: int) -> np.ndarray:
     return np.stack([stream.step(batch.g[n, t], batch.c[n, t]) for t in range(batch.lengths[n])])
 
 
-def _backends() -> list[str]:
+def _backends(est=None) -> list[str]:
+    """The backends other than torch that this machine has (for ``est``, those that apply)."""
+    from gripstate.estimators.networks.compiled import numba_available
+
     out = ["numpy"]
+    if numba_available() and (est is None or est.config.cell == "lstm"):
+        out.append("numba")
     try:
         import onnxruntime  # noqa: F401
 
@@ -44,7 +49,7 @@ def test_stream_backends_agree_with_the_eager_torch_step_over_whole_grasps(
     eager = est.stream("torch")
     ref = [_run_stream(eager, batch, n) for n in range(len(batch))]
     ref_std = eager.last_std
-    for backend in _backends():
+    for backend in _backends(est):
         s = est.stream(backend)
         assert s.backend == backend
         for n in range(len(batch)):
@@ -55,21 +60,29 @@ def test_stream_backends_agree_with_the_eager_torch_step_over_whole_grasps(
         assert s.samples == int(batch.lengths.sum())
 
 
-def test_stream_default_backend_is_numpy(tiny_runs):
+def test_stream_default_backend_is_numba_else_numpy(tiny_runs):
+    from gripstate.estimators.networks import NumbaStream
+    from gripstate.estimators.networks.compiled import numba_available
+
     est = load_run(tiny_runs["entire-hand"])
-    assert isinstance(est.stream(), NumpyStream)
+    assert isinstance(est.stream(), NumbaStream if numba_available() else NumpyStream)
     with pytest.raises(ValueError, match="stream backend"):
         est.stream("cuda")
 
 
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
 @pytest.mark.parametrize("name", ["entire-hand", "gripstate"])
-def test_stream_numpy_step_never_calls_torch(tiny_data, tiny_runs, name):
+def test_stream_numpy_and_numba_steps_never_call_torch(tiny_data, tiny_runs, name, backend):
     import torch
 
+    from gripstate.estimators.networks.compiled import numba_available
+
+    if backend == "numba" and not numba_available():
+        pytest.skip("numba (the fast extra)")
     ds, _ = tiny_data
     batch = ds.batch()
     est = load_run(tiny_runs[name])
-    stream = est.stream("numpy")
+    stream = est.stream(backend)
     eager = est.stream("torch")
     torch_calls: list[str] = []
 
@@ -141,7 +154,7 @@ def test_outputs_are_clipped_to_the_joint_limits_and_counted(tiny_data, tiny_run
     assert est.last_clamped["samples"] == int(outside.any(-1).sum())
     assert est.last_clamped["of_samples"] == int(v.sum()) * est.hand.n_fingers
 
-    for backend in ["torch", *_backends()]:
+    for backend in ["torch", *_backends(est)]:
         s = est.stream(backend)
         for n in range(len(batch)):
             live = _run_stream(s, batch, n)

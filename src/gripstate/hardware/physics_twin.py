@@ -12,8 +12,12 @@ of a :class:`gripstate.sim.twin.GraspTwin` instead of the kinematic ones:
 * gPO, gCU and gDT come from the physics at the last control tick (4 ms), so gSTA too;
 * the scissor axis stays kinematic (the twin has no scissor joint);
 * the physics is paced to the wall clock: a background thread steps it whenever a control tick
-  is due, and every register read or write first steps it up to "now", so a reader always
-  sees the state of the tick that ended last;
+  is due (:meth:`PhysicsTwinGripper.pace`) and holds the register lock only to turn the
+  registers into the motors' requests and to publish the tick's result, never during the
+  physics step, so a Modbus read answers at once with the state of the tick that ended last,
+  as the gripper's own controller answers between its control ticks (a read that stepped the
+  physics itself, as an earlier form did, waited up to a tick of physics; without a pacing
+  thread, e.g. on a fake clock in tests, ``read_steps=True`` keeps that form);
 * every sensor period (20 ms of simulated time) the raw taxel counts go out as the taxel
   board's line protocol (:func:`gripstate.hardware.taxels.format_line`) to a TCP client
   (:class:`TaxelLineServer`, read by ``gripstate live --taxels socket://HOST:PORT``) or a
@@ -80,6 +84,9 @@ class PhysicsTwinGripper(SimulatedGripper):
         wall_clock: Unix seconds, read once beside ``clock`` to stamp the truth.
         truth: where each tick's truth goes (None: nowhere).
         on_sample: called with ``(adc (F, S) counts, unix time)`` at each taxel sample.
+        read_steps: every register read or write first steps the physics up to ``clock()``
+            (for a caller without a pacing thread, e.g. a fake clock); False: only
+            :meth:`pace` steps it, and reads answer with the last finished tick at once.
     """
 
     def __init__(
@@ -90,8 +97,10 @@ class PhysicsTwinGripper(SimulatedGripper):
         wall_clock: Callable[[], float] = time.time,
         truth: TruthWriter | None = None,
         on_sample: Callable[[np.ndarray, float], None] | None = None,
+        read_steps: bool = True,
     ) -> None:
         super().__init__(config, clock)
+        self.read_steps = read_steps
         self.twin = twin
         self.truth = truth
         self.on_sample = on_sample
@@ -107,24 +116,46 @@ class PhysicsTwinGripper(SimulatedGripper):
         return self._wall0 + step * self.twin.dt_s
 
     def pace(self) -> float:
-        """Step the physics up to the clock now; returns when the next tick is due (clock s)."""
-        with self._lock:
-            self._advance(self._clock())
-            return self._t0 + (self.twin.step_index + 1) * self.twin.dt_s
+        """Step the physics up to the clock now; returns when the next tick is due (clock s).
+
+        For one pacing thread with ``read_steps=False``: the lock is held to read the
+        registers into the motors' requests (:meth:`_drive`) and to publish the tick's result
+        (:meth:`_sync`), not during the physics step, so reads and writes never wait for one.
+        Only this thread touches the twin then."""
+        twin = self.twin
+        while True:
+            with self._lock:
+                self._now = max(self._now, self._clock())
+                due = self._t0 + (twin.step_index + 1) * twin.dt_s
+                if due > self._now + 1e-12:
+                    return due
+                self._drive(self._t0 + twin.step_index * twin.dt_s)
+            adc = twin.step()  # the physics, outside the lock
+            with self._lock:
+                self._sync()
+            self._publish(adc)
 
     # ---- the register model's time step, with physics fingers -----------------------------
     def _advance(self, now: float) -> None:
+        """With ``read_steps``, a read or write steps the physics up to ``now`` (under the
+        caller's lock); otherwise the pacing thread does, and this only moves the clock."""
         self._now = max(self._now, now)
+        if not self.read_steps:
+            return
         twin = self.twin
         while self._t0 + (twin.step_index + 1) * twin.dt_s <= self._now + 1e-12:
             self._drive(self._t0 + twin.step_index * twin.dt_s)
             adc = twin.step()
             self._sync()
-            wall = self.wall_time_of_tick(twin.step_index)
-            if self.truth is not None:
-                self.truth.tick(twin, wall, adc)
-            if adc is not None and self.on_sample is not None:
-                self.on_sample(adc, wall)
+            self._publish(adc)
+
+    def _publish(self, adc: np.ndarray | None) -> None:
+        """The truth of the tick that just ended, and its taxel sample when there is one."""
+        wall = self.wall_time_of_tick(self.twin.step_index)
+        if self.truth is not None:
+            self.truth.tick(self.twin, wall, adc)
+        if adc is not None and self.on_sample is not None:
+            self.on_sample(adc, wall)
 
     def _open_all(self) -> None:
         n = len(self._names)
@@ -367,6 +398,7 @@ class PhysicsTwinServer:
                 SimulatedGripperConfig(activation_time_s=self.activation_time_s),
                 truth=self.truth,
                 on_sample=None if out is None else (lambda adc, wall: out.send(format_line(adc))),
+                read_steps=False,  # the pacing thread below steps the physics
             )
             self._server = SimulatedGripperServer(
                 self.gripper, host=self.host, port=self.port, serial_port=self.serial_port

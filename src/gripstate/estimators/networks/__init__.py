@@ -16,6 +16,7 @@ from gripstate.estimators.networks.model import Normalisation, RecurrentNet
 from gripstate.estimators.networks.run import RunError, load_run, read_run_config, save_run
 from gripstate.estimators.networks.streams import (
     STREAM_BACKENDS,
+    NumbaStream,
     NumpyStream,
     OnnxStream,
     TorchStream,
@@ -25,6 +26,7 @@ __all__ = [
     "FEATURES",
     "NetworkConfig",
     "NetworkEstimator",
+    "NumbaStream",
     "NumpyStream",
     "OnnxStream",
     "STREAM_BACKENDS",

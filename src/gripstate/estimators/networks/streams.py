@@ -2,6 +2,9 @@
 
 ``NetworkEstimator.stream(backend)`` returns one of:
 
+* ``"numba"`` (:class:`NumbaStream`): the whole sample as one compiled call
+  (:mod:`.compiled`), on the calling thread, without torch; an LSTM network without
+  base-estimate features (every preset), and the ``fast`` extra (Numba).
 * ``"numpy"`` (:class:`NumpyStream`): the step of :mod:`.step` in NumPy on the calling thread;
   the weights are pulled from the torch module once, the ensemble members run as one batched
   matmul per layer, and the step never calls torch, so torch's thread pool (and whatever
@@ -11,8 +14,9 @@
   network without base-estimate features.
 * ``"torch"`` (:class:`TorchStream`): the torch module itself, eager, one step per call; kept
   for the benchmark and as the reference the other two are tested against.
-* ``"auto"`` (the default): NumPy, the fastest of the three at these sizes on a CPU
-  (``benchmarks/bench_stream.py``), and the one without an optional dependency.
+* ``"auto"`` (the default): Numba where it applies and is installed, the fastest at these
+  sizes on a CPU (``benchmarks/bench_stream.py``), else NumPy, which needs no optional
+  dependency.
 
 All three clip the estimate to the hand's joint limits and count what they clip
 (``samples``, ``clamped_samples`` = finger samples with at least one value clipped,
@@ -28,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from gripstate.estimators.base import Stream
+from gripstate.estimators.networks.compiled import CompiledStep, numba_available
 from gripstate.estimators.networks.fast import FastInput, FastStep
 from gripstate.estimators.networks.features import FeatureStream
 from gripstate.estimators.networks.model import to_network
@@ -41,13 +46,14 @@ from gripstate.estimators.networks.uncertainty import raw_variance
 __all__ = [
     "STREAM_BACKENDS",
     "make_stream",
+    "NumbaStream",
     "NumpyStream",
     "OnnxStream",
     "TorchStream",
     "onnxruntime_available",
 ]
 
-STREAM_BACKENDS = ("auto", "numpy", "onnxruntime", "torch")
+STREAM_BACKENDS = ("auto", "numba", "numpy", "onnxruntime", "torch")
 
 
 def onnxruntime_available() -> bool:
@@ -64,6 +70,19 @@ def make_stream(est: Any, backend: str = "auto") -> Stream:
     """A live stream of ``est`` (a ``NetworkEstimator``) on ``backend``."""
     if backend not in STREAM_BACKENDS:
         raise ValueError(f"stream backend: expected one of {STREAM_BACKENDS}, got {backend!r}")
+    compilable = est.config.cell == "lstm" and not est.config.base_estimates
+    if backend == "numba":
+        if not numba_available():
+            raise ValueError("stream backend 'numba' needs numba (pip install 'gripstate[fast]')")
+        if not compilable:
+            raise ValueError(
+                "stream backend 'numba': only an LSTM network without base-estimate features "
+                f"({est.config.cell}, base estimates {list(est.config.base_estimates)}); use "
+                "backend 'numpy'"
+            )
+        return NumbaStream(est)
+    if backend == "auto" and compilable and numba_available():
+        return NumbaStream(est)
     if backend in ("auto", "numpy"):
         return NumpyStream(est)
     if backend == "torch":
@@ -187,6 +206,50 @@ class NumpyStream(_LiveNetwork):
         if self.residual is not None:
             q = q + base[self.residual]
         return self._finish(q)
+
+
+class NumbaStream(_LiveNetwork):
+    """The compiled step (:mod:`.compiled`): one call per sample, float32 network, float64
+    features, on the calling thread, without torch. Made for an LSTM network without
+    base-estimate features; compiles (or loads from Numba's cache) when made."""
+
+    backend = "numba"
+
+    def __init__(self, est: Any) -> None:
+        super().__init__(est)
+        cfg = est.config
+        n = est.norm
+        fast = FastStep(est.step_weights(), 1 if cfg.layout == "hand" else self.F,
+                        n.x_mean, n.x_std, n.y_mean, n.y_std)  # fmt: skip
+        self._std_on = est.std_source is not None
+        self._step = CompiledStep(
+            fast,
+            cfg,
+            est.hand,
+            self._lo,
+            self._hi,
+            uncertainty=cfg.uncertainty,
+            source=est.std_source,
+            var_unit=n.y_std**2,
+            scale=1.0 if est.calibration is None else est.calibration.scale,
+        )
+        self._call = self._step.call
+        self._q, self._std = self._step.q, self._step.std
+        self.reset()
+
+    def reset(self) -> None:
+        self._step.reset()
+        self.last_std = None
+
+    def step(self, g: np.ndarray, c: np.ndarray) -> np.ndarray:
+        nv, nf = self._call(g, c)  # writes self._q, self._std (buffers)
+        self.samples += 1
+        if nv:
+            self.clamped_values += nv
+            self.clamped_samples += nf
+        if self._std_on:
+            self.last_std = self._std.copy()
+        return self._q.copy()
 
 
 class OnnxStream(_LiveNetwork):

@@ -1,0 +1,184 @@
+"""The compiled live step (estimators/networks/compiled.py) is the NumPy stream in one call: its
+tanh is within float32 rounding of NumPy's, its feature table builds FastInput's input for
+every layout, and the Numba stream agrees with the NumPy stream (itself tested against torch in
+test_estimators_streams.py) over whole grasps for every LSTM shape the presets use and more
+(layers, head layers, a variance head, every std source, a calibration), clips and counts the
+same values, and takes any input the NumPy stream takes."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from gripstate.dataset.sequences import SequenceBatch
+from gripstate.estimators.networks import NetworkConfig, NetworkEstimator, Normalisation
+from gripstate.estimators.networks.compiled import input_index, numba_available, tanh_rational
+from gripstate.estimators.networks.estimator import input_names, network_arrays
+from gripstate.estimators.networks.fast import FastInput
+from gripstate.estimators.networks.uncertainty import Calibration
+from gripstate.hand import ROBOTIQ_3F
+
+needs_numba = pytest.mark.skipif(not numba_available(), reason="numba (the fast extra)")
+
+
+def test_rational_tanh_is_tanh_to_float32_rounding():
+    x = np.linspace(-30.0, 30.0, 600_001, dtype=np.float32)
+    err = np.abs(tanh_rational(x).astype(np.float64) - np.tanh(x.astype(np.float64)))
+    assert err.max() < 4e-7
+    assert tanh_rational(np.float32(0.0)) == 0.0
+    assert np.all(np.abs(tanh_rational(x)) <= 1.0)
+
+
+def _pool(g, c, g_prev, cmax):
+    """The kernel's pool of one sample (see the module docstring of compiled.py)."""
+    return np.concatenate([g, c.ravel(), g - g_prev, cmax.ravel(), [0.0, 1.0]])
+
+
+@pytest.mark.parametrize("layout", ["finger", "hand", "shared"])
+@pytest.mark.parametrize("features", [("g", "c"), ("g", "c", "dg", "cmax"), ("cmax", "dg", "g")])
+def test_feature_table_builds_the_fast_input(layout, features):
+    cfg = NetworkConfig(layout=layout, features=features)
+    index = input_index(cfg, ROBOTIQ_3F)
+    ref = FastInput(cfg, ROBOTIQ_3F)
+    assert index.shape == ref.step(np.zeros(3), np.zeros((3, 3))).shape
+    rng = np.random.default_rng(5)
+    ref.reset()
+    g = rng.uniform(0, 50, 3)
+    cmax = np.zeros((3, 3))
+    for t in range(20):
+        g_new = g + rng.integers(-1, 4, 3)
+        c = rng.uniform(0, 1, (3, 3))
+        cmax = c if t == 0 else np.maximum(cmax, c)
+        x = ref.step(g_new, c)
+        np.testing.assert_array_equal(_pool(g_new, c, g if t else g_new, cmax)[index], x)
+        g = g_new
+
+
+def test_feature_table_refuses_base_estimate_features():
+    with pytest.raises(ValueError, match="base-estimate"):
+        input_index(NetworkConfig(features=("g", "c", "analytical")), ROBOTIQ_3F)
+
+
+def _estimator(
+    cfg: NetworkConfig, seed: int = 0
+) -> tuple[NetworkEstimator, np.ndarray, np.ndarray]:
+    """An untrained network with a normalisation fitted to random closing grasps, and them."""
+    rng = np.random.default_rng(seed)
+    N, T = 3, 60
+    g = np.clip(6 + np.arange(T)[None, :, None] * rng.uniform(0.8, 2.5, (N, 1, 3)), 0, 255)
+    c = np.clip(rng.uniform(-0.8, 1.0, (N, T, 3, 3)).cumsum(1) / 8, 0, 1)
+    q = rng.normal(0.3, 0.3, (N, T, 3, 3))
+    batch = SequenceBatch(
+        grasps=[f"g{i}" for i in range(N)],
+        objects=["o"] * N,
+        fingers=ROBOTIQ_3F.finger_names,
+        t=np.tile(np.arange(T) * 0.02, (N, 1)),
+        g=g,
+        c=c,
+        q=q,
+        lengths=np.full(N, T),
+    )
+    x, y, valid, _ = network_arrays(batch, cfg, ROBOTIQ_3F)
+    norm = Normalisation.fit(x, valid, y, input_names(cfg, ROBOTIQ_3F))
+    return NetworkEstimator.build(cfg, ROBOTIQ_3F, norm, seed=seed), g, c
+
+
+SHAPES = {
+    "entire-hand": NetworkConfig(layout="hand", hidden=37, head=(184,)),
+    "equal-finger": NetworkConfig(layout="finger", hidden=148, head=()),
+    "gripstate": NetworkConfig(
+        layout="shared", hidden=48, head=(64,), features=("g", "c", "dg", "cmax"), ensemble=4
+    ),
+    "two-layers-variance-head": NetworkConfig(
+        layout="shared",
+        hidden=16,
+        layers=2,
+        head=(8, 8),
+        features=("g", "c", "dg", "cmax"),
+        ensemble=3,
+        uncertainty=True,
+    ),  # fmt: skip
+}
+
+
+def _run(stream, g, c):
+    out, std = [], []
+    for n in range(g.shape[0]):
+        stream.reset()
+        for t in range(g.shape[1]):
+            out.append(stream.step(g[n, t], c[n, t]))
+            std.append(None if stream.last_std is None else stream.last_std)
+    return np.array(out), std
+
+
+@needs_numba
+@pytest.mark.parametrize("shape", list(SHAPES))
+def test_numba_stream_agrees_with_the_numpy_stream_over_whole_grasps(shape):
+    est, g, c = _estimator(SHAPES[shape])
+    sources = [None, *est.std_sources, "constant"]
+    for source in sources:
+        if source is not None:  # a calibrated source, with a per-joint scale
+            scale = np.random.default_rng(1).uniform(0.5, 2.0, (3, 3))
+            est.calibration = Calibration(source, scale)
+        fast, ref = est.stream("numba"), est.stream("numpy")
+        assert fast.backend == "numba"
+        q_fast, std_fast = _run(fast, g, c)
+        q_ref, std_ref = _run(ref, g, c)
+        np.testing.assert_allclose(q_fast, q_ref, atol=2e-6, rtol=0)
+        assert (std_fast[0] is None) == (std_ref[0] is None)
+        if std_ref[0] is not None:
+            np.testing.assert_allclose(np.array(std_fast), np.array(std_ref), rtol=2e-5, atol=1e-7)
+        assert fast.samples == ref.samples == g.shape[0] * g.shape[1]
+        assert (fast.clamped_values, fast.clamped_samples) == (
+            ref.clamped_values,
+            ref.clamped_samples,
+        )
+
+
+@needs_numba
+def test_numba_stream_clips_to_the_limits_and_counts_like_numpy():
+    est, g, c = _estimator(SHAPES["entire-hand"], seed=2)
+    est.norm = dataclasses.replace(est.norm, y_mean=est.norm.y_mean + np.tile([0.9, 0, -0.5], 3))
+    fast, ref = est.stream("numba"), est.stream("numpy")
+    q_fast, _ = _run(fast, g, c)
+    q_ref, _ = _run(ref, g, c)
+    assert ref.clamped_values > 0 and ref.clamped_samples < ref.samples * 3  # some, not all
+    assert (q_fast >= est.lower_rad).all() and (q_fast <= est.upper_rad).all()
+    np.testing.assert_allclose(q_fast, q_ref, atol=2e-6, rtol=0)
+    assert (fast.clamped_values, fast.clamped_samples) == (ref.clamped_values, ref.clamped_samples)
+
+
+@needs_numba
+def test_numba_stream_takes_any_input_the_numpy_stream_takes():
+    est, g, c = _estimator(SHAPES["gripstate"])
+    fast, ref = est.stream("numba"), est.stream("numpy")
+    inputs = [  # lists, float32, a read-only array, a transposed (non-contiguous) view
+        (g[0, 0].tolist(), c[0, 0].tolist()),
+        (g[0, 1].astype(np.float32), c[0, 1].astype(np.float32)),
+        (np.frombuffer(g[0, 2].tobytes()), c[0, 2]),
+        (g[0, 3], np.ascontiguousarray(c[0, 3].T).T),
+    ]
+    for gi, ci in inputs:
+        np.testing.assert_allclose(fast.step(gi, ci), ref.step(gi, ci), atol=2e-6, rtol=0)
+    with pytest.raises(ValueError, match=r"expected g \(3,\) and c \(3, 3\)"):
+        fast.step(np.zeros(4), c[0, 0])
+    with pytest.raises(ValueError, match=r"expected g \(3,\) and c \(3, 3\)"):
+        fast.step(np.zeros(3), np.zeros((3, 4)))
+
+
+def test_default_backend_is_numba_where_it_applies_else_numpy(monkeypatch):
+    import gripstate.estimators.networks.streams as streams
+
+    lstm, _, _ = _estimator(SHAPES["entire-hand"])
+    gru, _, _ = _estimator(dataclasses.replace(SHAPES["entire-hand"], cell="gru"))
+    if numba_available():
+        assert lstm.stream().backend == "numba"
+    assert gru.stream().backend == "numpy"  # the GRU is not compiled
+    with pytest.raises(ValueError, match="only an LSTM"):
+        gru.stream("numba")
+    monkeypatch.setattr(streams, "numba_available", lambda: False)
+    assert lstm.stream().backend == "numpy"  # without numba, NumPy
+    with pytest.raises(ValueError, match=r"gripstate\[fast\]"):
+        lstm.stream("numba")

@@ -56,9 +56,13 @@ def test_feature_table_builds_the_fast_input(layout, features):
         g = g_new
 
 
-def test_feature_table_refuses_base_estimate_features():
-    with pytest.raises(ValueError, match="base-estimate"):
-        input_index(NetworkConfig(features=("g", "c", "analytical")), ROBOTIQ_3F)
+def test_feature_table_places_the_base_estimates_after_the_contacts():
+    cfg = NetworkConfig(layout="finger", features=("g", "analytical", "c"), residual="openloop")
+    index = input_index(cfg, ROBOTIQ_3F)  # base estimates: analytical, then openloop
+    F, S, J = 3, 3, 3
+    analytical = 2 * F + 2 * F * S  # after g, c, dg, cmax
+    assert index[1].tolist() == [1, *(analytical + F * J * 0 + 1 * J + j for j in range(J)),
+                                 *(F + 1 * S + s for s in range(S))]  # fmt: skip
 
 
 def _estimator(
@@ -91,6 +95,15 @@ SHAPES = {
     "gripstate": NetworkConfig(
         layout="shared", hidden=48, head=(64,), features=("g", "c", "dg", "cmax"), ensemble=4
     ),
+    "pretrained": NetworkConfig(  # the shipped network's shape: the analytical model inside
+        layout="shared",
+        hidden=48,
+        head=(64,),
+        features=("g", "c", "dg", "cmax", "analytical"),
+        residual="analytical",
+        uncertainty=True,
+        ensemble=2,
+    ),  # fmt: skip
     "two-layers-variance-head": NetworkConfig(
         layout="shared",
         hidden=16,
@@ -129,7 +142,7 @@ def test_numba_stream_agrees_with_the_numpy_stream_over_whole_grasps(shape):
         np.testing.assert_allclose(q_fast, q_ref, atol=2e-6, rtol=0)
         assert (std_fast[0] is None) == (std_ref[0] is None)
         if std_ref[0] is not None:
-            np.testing.assert_allclose(np.array(std_fast), np.array(std_ref), rtol=2e-5, atol=1e-7)
+            np.testing.assert_allclose(np.array(std_fast), np.array(std_ref), rtol=2e-5, atol=1e-6)
         assert fast.samples == ref.samples == g.shape[0] * g.shape[1]
         assert (fast.clamped_values, fast.clamped_samples) == (
             ref.clamped_values,

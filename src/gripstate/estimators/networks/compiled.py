@@ -13,10 +13,13 @@ normalisations inside; the sigmoid gates' pre-activations halved, so that sigmoi
 instead of a library call. The features of :class:`~.fast.FastInput` are built
 in the kernel from a *pool* of this sample's values,
 
-    pool = [g (F), c (F*S), dg (F), cmax (F*S), 0, 1]
+    pool = [g (F), c (F*S), dg (F), cmax (F*S), base estimates (n_base * F * J), 0, 1]
 
-and a table ``index (B, D_in)`` that says which pool entry each network input is (the one-hot
-finger ids of the ``shared`` layout are the 0 and 1 at the end). Per member k and row b:
+(the base estimates, e.g. the analytical model's angles of the shipped pretrained network, come
+from their own estimators' streams, stepped in Python before the call; NaN is 0 in the pool as
+in :class:`~.features.FeatureStream`) and a table ``index (B, D_in)`` that says which pool
+entry each network input is (the one-hot finger ids of the ``shared`` layout are the 0 and 1
+at the end). Per member k and row b:
 
     z = b + [x, h] @ W                          (4H,)  (gates i, f, g, o; i, f, o halved)
     i, f, o = 0.5 + 0.5 tanh(z_i, z_f, z_o);  g = tanh(z_g)
@@ -61,12 +64,13 @@ def input_index(config: NetworkConfig, hand: Hand) -> np.ndarray:
     """``(B, D_in)`` int64: the pool entry of each network input (see the module docstring).
 
     The per-finger features are ``config.features`` in order (``g``: 1, ``c``: S, ``dg``: 1,
-    ``cmax``: S columns); the layouts are those of :func:`.step.hand_input`.
+    ``cmax``: S, a base estimate: J columns); the layouts are those of
+    :func:`.step.hand_input`. The base estimates are ``config.base_estimates`` in order.
     """
-    if config.base_estimates:
-        raise ValueError("input_index: base-estimate features are not in the pool")
-    F, S = hand.n_fingers, hand.n_sensors
-    zero, one = 2 * F + 2 * F * S, 2 * F + 2 * F * S + 1
+    F, S, J = hand.n_fingers, hand.n_sensors, hand.n_joints
+    base = {n: 2 * F + 2 * F * S + k * F * J for k, n in enumerate(config.base_estimates)}
+    zero = 2 * F + 2 * F * S + len(base) * F * J
+    one = zero + 1
 
     def finger(f: int) -> list[int]:
         cols: list[int] = []
@@ -79,6 +83,8 @@ def input_index(config: NetworkConfig, hand: Hand) -> np.ndarray:
                 cols.append(F + F * S + f)
             elif name == "cmax":
                 cols += [2 * F + F * S + f * S + s for s in range(S)]
+            elif name in base:
+                cols += [base[name] + f * J + j for j in range(J)]
             else:
                 raise ValueError(f"input_index: unknown feature {name!r}")
         return cols
@@ -179,23 +185,19 @@ def _build_kernel() -> Any:
                     zb[j] += v * wi[j]
 
     @numba.njit(cache=True, nogil=True, fastmath=True)
-    def step(g, c, feat, pool, index, P, Z, plan, meta, consts, out):
-        """meta = [LSTM layers, K, B, O, variance head, std source]; consts = [var_unit (O),
-        scale, lo, hi (F*J each)]; out (2, F, J) = q, std. Returns the clip counts."""
-        n_layers, K, B, n_out, uncertainty, source = (
-            meta[0],
-            meta[1],
-            meta[2],
-            meta[3],
-            meta[4],
-            meta[5],
-        )
+    def step(g, c, base, feat, pool, index, P, Z, plan, meta, consts, out):
+        """base (n_base, F, J) rad; meta = [LSTM layers, K, B, O, variance head, std source,
+        residual base (-1: none)]; consts = [var_unit (O), scale, lo, hi (F*J each)]; out
+        (2, F, J) = q, std. Returns the clip counts ((-1, -1): g or c does not fit)."""
+        n_layers, K, B, n_out = meta[0], meta[1], meta[2], meta[3]
+        uncertainty, source, residual = meta[4], meta[5], meta[6]
         F, S = c.shape
         q, std = out[0], out[1]
         Fq, J = q.shape
-        if g.shape[0] != Fq or F != Fq or pool.shape[0] != 2 * F + 2 * F * S + 2:
-            return -1, -1  # the caller raises: g or c does not fit the hand
         FJ = Fq * J
+        n_base = base.shape[0]
+        if g.shape[0] != Fq or F != Fq or pool.shape[0] != 2 * F + 2 * F * S + n_base * FJ + 2:
+            return -1, -1  # the caller raises: g or c does not fit the hand
         var_unit = consts[:n_out]
         scale = consts[n_out : n_out + FJ].reshape((Fq, J))
         lo = consts[n_out + FJ : n_out + 2 * FJ].reshape((Fq, J))
@@ -218,6 +220,12 @@ def _build_kernel() -> Any:
                 pool[F + f * S + s] = v
                 pool[2 * F + F * S + f * S + s] = m
         feat[F + F * S] = 0.0
+        b0 = 2 * F + 2 * F * S
+        for m in range(n_base):
+            for f in range(F):
+                for j in range(J):
+                    v = base[m, f, j]
+                    pool[b0 + m * FJ + f * J + j] = 0.0 if v != v else v  # NaN -> 0
         # ---- the plan: one row per layer, [weights, bias, inputs, outputs, then buffers]:
         # LSTM layers [W, b, n_in, 4H, xh, z, c, h], head layers [W, b, n_in, n_out, buf],
         # the output layer last [W, b, n_in, n_y, y]; offsets into P (weights) and Z (state)
@@ -307,6 +315,8 @@ def _build_kernel() -> Any:
                         head = head / K * var_unit[o]
                     var = 1.0 if source == 4 else head + spread
                     std[f, j] = math.sqrt(var) * scale[f, j]
+                if residual >= 0:  # the network estimates the base estimate's error
+                    mu += base[residual, f, j]
                 v = mu
                 if v < lo[f, j]:
                     v = lo[f, j]
@@ -406,12 +416,16 @@ class CompiledStep:
         self._Z = np.zeros(n_state, np.float32)
         self._plan = np.asarray(plan, dtype=np.int64)
         self._n_layers = len(fast._W)
+        names = config.base_estimates
+        self.base = np.zeros((len(names), F, J))  # (n_base, F, J) rad: write before each step
+        residual = -1 if config.residual is None else names.index(config.residual)
         self._feat = np.zeros(F + F * S + 1)
-        self._pool = np.zeros(2 * F + 2 * F * S + 2)
+        self._pool = np.zeros(2 * F + 2 * F * S + len(names) * F * J + 2)
         self._pool[-1] = 1.0
         n_out = int(ow.shape[2] // (2 if uncertainty else 1))
         self._meta = np.array(
-            [self._n_layers, K, B, n_out, int(bool(uncertainty)), STD_SOURCES[source]], np.int64
+            [self._n_layers, K, B, n_out, int(bool(uncertainty)), STD_SOURCES[source], residual],
+            np.int64,
         )
         self._consts = np.concatenate(
             [np.broadcast_to(var_unit, (n_out,))]
@@ -420,25 +434,10 @@ class CompiledStep:
         self._out = np.zeros((2, F, J))
         self.q, self.std = self._out[0], self._out[1]
         fn = _kernel()
-        fn(
-            np.zeros(F),
-            np.zeros((F, S)),
-            *(
-                self._feat,
-                self._pool,
-                self._index,
-                self._P,
-                self._Z,
-                self._plan,
-                self._meta,
-                self._consts,
-                self._out,
-            ),
-        )  # compiles, or loads
-        fn.disable_compile()
-        state = (self._feat, self._pool, self._index, self._P, self._Z, self._plan, self._meta,
-                 self._consts, self._out)  # fmt: skip
-        self._F_S = (F, S)
+        state = (self.base, self._feat, self._pool, self._index, self._P, self._Z, self._plan,
+                 self._meta, self._consts, self._out)  # fmt: skip
+        fn(np.zeros(F), np.zeros((F, S)), *state)  # compiles (or loads from the cache) now
+        fn.disable_compile()  # never in the live loop: other input types are converted
 
         def call(g: np.ndarray, c: np.ndarray) -> tuple[int, int]:
             # float64 arrays (F,) and (F, S), as the live loop passes them, go straight in; any

@@ -3,8 +3,8 @@
 ``NetworkEstimator.stream(backend)`` returns one of:
 
 * ``"numba"`` (:class:`NumbaStream`): the whole sample as one compiled call
-  (:mod:`.compiled`), on the calling thread, without torch; an LSTM network without
-  base-estimate features (every preset), and the ``fast`` extra (Numba).
+  (:mod:`.compiled`), on the calling thread, without torch; an LSTM network (every preset
+  and the shipped pretrained one), and the ``fast`` extra (Numba).
 * ``"numpy"`` (:class:`NumpyStream`): the step of :mod:`.step` in NumPy on the calling thread;
   the weights are pulled from the torch module once, the ensemble members run as one batched
   matmul per layer, and the step never calls torch, so torch's thread pool (and whatever
@@ -34,7 +34,7 @@ import numpy as np
 from gripstate.estimators.base import Stream
 from gripstate.estimators.networks.compiled import CompiledStep, numba_available
 from gripstate.estimators.networks.fast import FastInput, FastStep
-from gripstate.estimators.networks.features import FeatureStream
+from gripstate.estimators.networks.features import FeatureStream, base_estimator
 from gripstate.estimators.networks.model import to_network
 from gripstate.estimators.networks.step import (
     hand_input,
@@ -70,14 +70,13 @@ def make_stream(est: Any, backend: str = "auto") -> Stream:
     """A live stream of ``est`` (a ``NetworkEstimator``) on ``backend``."""
     if backend not in STREAM_BACKENDS:
         raise ValueError(f"stream backend: expected one of {STREAM_BACKENDS}, got {backend!r}")
-    compilable = est.config.cell == "lstm" and not est.config.base_estimates
+    compilable = est.config.cell == "lstm"
     if backend == "numba":
         if not numba_available():
             raise ValueError("stream backend 'numba' needs numba (pip install 'gripstate[fast]')")
         if not compilable:
             raise ValueError(
-                "stream backend 'numba': only an LSTM network without base-estimate features "
-                f"({est.config.cell}, base estimates {list(est.config.base_estimates)}); use "
+                f"stream backend 'numba': only an LSTM network, not a {est.config.cell}; use "
                 "backend 'numpy'"
             )
         return NumbaStream(est)
@@ -210,8 +209,9 @@ class NumpyStream(_LiveNetwork):
 
 class NumbaStream(_LiveNetwork):
     """The compiled step (:mod:`.compiled`): one call per sample, float32 network, float64
-    features, on the calling thread, without torch. Made for an LSTM network without
-    base-estimate features; compiles (or loads from Numba's cache) when made."""
+    features, on the calling thread, without torch. For an LSTM network; its base estimates
+    (e.g. the analytical model's angles) come from their own streams, stepped first. Compiles
+    (or loads from Numba's cache) when made."""
 
     backend = "numba"
 
@@ -235,13 +235,23 @@ class NumbaStream(_LiveNetwork):
         )
         self._call = self._step.call
         self._q, self._std = self._step.q, self._step.std
+        self._base = [base_estimator(n, cfg, est.hand).stream() for n in cfg.base_estimates]
+        self._base_out = self._step.base  # (n_base, F, J)
+        self._shape_c = (self.F, est.hand.n_sensors)
         self.reset()
 
     def reset(self) -> None:
         self._step.reset()
+        for s in self._base:
+            s.reset()
         self.last_std = None
 
     def step(self, g: np.ndarray, c: np.ndarray) -> np.ndarray:
+        if self._base:
+            g = np.asarray(g, dtype=np.float64).reshape(self.F)
+            c = np.asarray(c, dtype=np.float64).reshape(self._shape_c)
+            for k, s in enumerate(self._base):
+                self._base_out[k] = s.step(g, c)
         nv, nf = self._call(g, c)  # writes self._q, self._std (buffers)
         self.samples += 1
         if nv:

@@ -15,9 +15,11 @@ On a machine shared with other jobs, ``nice -n -10 python benchmarks/bench_strea
 the other jobs wait.
 
 Networks are the presets at their full sizes with untrained weights (the step's arithmetic
-does not depend on the weight values), or run folders given with ``--run NAME=PATH``.
+does not depend on the weight values), or run folders given with ``--run NAME=PATH``, and the
+shipped pretrained network (its own weights; it has the analytical model inside, which the ONNX
+export does not take, so it has no ONNX Runtime row).
 
-    python benchmarks/bench_stream.py [--steps 3000] [--load quiet|burner|both]
+    python benchmarks/bench_stream.py [--steps 3000] [--repeats 5] [--load quiet|burner|both]
         [--torch-threads 1] [--json docs/results/bench_stream.json]
 """
 
@@ -35,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 BACKENDS = ("torch", "numpy", "numba", "onnxruntime")
-NETWORKS = ("equal-finger", "entire-hand", "gripstate")
+NETWORKS = ("equal-finger", "entire-hand", "gripstate", "pretrained")
 
 
 def make_inputs(n_grasps: int, T: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -117,6 +119,10 @@ def main() -> None:
     ap.add_argument("--warmup", type=int, default=300, help="untimed steps first")
     ap.add_argument("--load", choices=("quiet", "burner", "both"), default="both")
     ap.add_argument("--burners", type=int, default=1, help="CPU-burning processes (--load)")
+    ap.add_argument(
+        "--repeats", type=int, default=5,
+        help="timed passes per load; p50/p99 are the median over passes, with their range",
+    )  # fmt: skip
     ap.add_argument("--torch-threads", type=int, default=1, help="torch threads (eager)")
     ap.add_argument("--run", action="append", default=[], help="NAME=PATH: a run folder")
     ap.add_argument("--json", type=Path, default=None, help="also write the results here")
@@ -141,8 +147,15 @@ def main() -> None:
         streams[(name, "-")] = load_estimator(name, ROBOTIQ_3F).stream()
     default = {}
     for name in NETWORKS:
-        est = load_run(runs[name]) if name in runs else preset_estimator(name, g, c)
+        if name in runs:
+            est = load_run(runs[name])
+        elif name == "pretrained":
+            est = load_estimator("pretrained", ROBOTIQ_3F)
+        else:
+            est = preset_estimator(name, g, c)
         for b in backends:
+            if b == "onnxruntime" and est.config.base_estimates:
+                continue  # not exportable
             streams[(name, b)] = est.stream(b)
         default[name] = est.stream("auto").backend  # what live and predict use
 
@@ -150,18 +163,24 @@ def main() -> None:
     results: dict = {}
     for load in loads:
         procs = start_burners(args.burners) if load == "burner" else []
+        passes = []
         try:
             time.sleep(0.5 if procs else 0.0)
-            times = measure(streams, g, c, args.steps, args.warmup)
+            for _ in range(args.repeats):  # a p99 of 3000 steps moves by ~20 % between passes
+                passes.append(measure(streams, g, c, args.steps, args.warmup))
         finally:
             stop(procs)
-        res = {"load_average_1min": os.getloadavg()[0]}
-        for (name, b), ts in times.items():
+        res = {"load_average_1min": os.getloadavg()[0], "repeats": args.repeats}
+        for name, b in streams:
+            p50 = [float(np.percentile(t[(name, b)], 50)) for t in passes]
+            p99 = [float(np.percentile(t[(name, b)], 99)) for t in passes]
             res[f"{name}/{b}"] = {
                 "estimator": name,
                 "backend": b,
-                "p50_us": float(np.percentile(ts, 50)),
-                "p99_us": float(np.percentile(ts, 99)),
+                "p50_us": float(np.median(p50)),
+                "p99_us": float(np.median(p99)),
+                "p99_us_range": [min(p99), max(p99)],
+                "p99_us_passes": p99,
             }
         rows = [r for r in res.values() if isinstance(r, dict)]
         for r in rows:
@@ -172,12 +191,13 @@ def main() -> None:
         results[load] = res
         label = "quiet" if load == "quiet" else f"{args.burners} CPU burner(s) running"
         print(
-            f"\nstream().step, {args.steps} steps after {args.warmup} warm-up, {label}, "
+            f"\nstream().step, {args.repeats} passes of {args.steps} steps after {args.warmup} "
+            f"warm-up (median over passes; p99 range in brackets), {label}, "
             f"{os.cpu_count()} cores (load average {res['load_average_1min']:.1f}), "
             f"torch eager with {args.torch_threads} thread(s)"
         )
         print(
-            f"{'estimator':<14}{'backend':<13}{'p50 us':>9}{'p99 us':>9}"
+            f"{'estimator':<14}{'backend':<13}{'p50 us':>9}{'p99 us':>9}{'p99 range':>17}"
             f"{'eager/this p50':>16}{'p99':>7}"
         )
         for r in rows:
@@ -186,9 +206,10 @@ def main() -> None:
                 if "eager_over_p50" in r
                 else ""
             )
+            lo, hi = r["p99_us_range"]
             print(
                 f"{r['estimator']:<14}{r['backend']:<13}{r['p50_us']:>9.1f}"
-                f"{r['p99_us']:>9.1f}{ratio}"
+                f"{r['p99_us']:>9.1f}{f'[{lo:.0f}, {hi:.0f}]':>17}{ratio}"
             )
         goals = [("entire-hand", 50.0), ("gripstate", 150.0)]
         for name, goal in goals:
@@ -197,9 +218,10 @@ def main() -> None:
                 key=lambda r: r["p99_us"],
             )
             auto = res[f"{name}/{default[name]}"]
+            lo, hi = auto["p99_us_range"]
             print(
                 f"goal {name} p99 <= {goal:.0f} us: default ({default[name]}) "
-                f"{auto['p99_us']:.1f} us "
+                f"{auto['p99_us']:.1f} us (passes {lo:.1f}-{hi:.1f}) "
                 f"{'met' if auto['p99_us'] <= goal else 'MISSED'}; best {best['backend']} "
                 f"{best['p99_us']:.1f} us"
             )
@@ -208,6 +230,7 @@ def main() -> None:
         meta = {
             "command": "python benchmarks/bench_stream.py " + " ".join(sys.argv[1:]),
             "steps": args.steps,
+            "repeats": args.repeats,
             "warmup": args.warmup,
             "burners": args.burners,
             "torch_threads": args.torch_threads,

@@ -52,3 +52,7 @@ def test_resume_with_another_split_is_refused_on_the_command_line(tmp_path, make
     assert (out / "runs" / "entire-hand" / "split.json").read_text() == runs_before
     same = CliRunner().invoke(app, [*args, "--resume"])
     assert same.exit_code == 0, same.output
+    # the resumed call reused the finished run; the first call's timings are kept beside its own
+    first, resumed = json.loads(before), json.loads((out / "reproduce.json").read_text())
+    assert resumed["earlier_calls"] == [{"stages": first["stages"], "seconds": first["seconds"]}]
+    assert set(resumed["stages"]) == set(first["stages"])

@@ -14,7 +14,9 @@ Output folder::
       report/          metrics.json, report.html, report.md, figures/*.png
 
 With ``resume`` an interrupted job picks up where it stopped: the dataset and finished runs are
-reused, an interrupted run continues from its last checkpoint. With ``overwrite`` an earlier
+reused, an interrupted run continues from its last checkpoint. ``reproduce.json`` then times
+this call's stages and keeps the earlier calls' timings under ``earlier_calls``, so the cost of
+a job done in several calls is the sum, not the last call's. With ``overwrite`` an earlier
 job's folder is deleted and the job starts again; only a folder this job wrote (its
 ``reproduce.json``, and nothing but the files above) is ever deleted or resumed into
 (:func:`gripstate.crossval.check_output_folder`), with or without ``folds``.
@@ -208,14 +210,34 @@ def _check_resume(stored: dict[str, Any] | None, new: dict[str, Any], where: Pat
             )
 
 
-def _stored_config(out: Path) -> dict[str, Any] | None:
+def _stored_record(out: Path) -> dict[str, Any] | None:
+    """The reproduce.json an earlier call left in ``out`` (None: none)."""
     path = out / "reproduce.json"
     if not path.is_file():
         return None
     try:
-        return json.loads(path.read_text(encoding="utf-8")).get("config")
-    except (ValueError, AttributeError):
+        record = json.loads(path.read_text(encoding="utf-8"))
+    except ValueError:
         raise ValueError(f"{path}: not valid JSON; cannot resume from it") from None
+    if not isinstance(record, dict):
+        raise ValueError(f"{path}: expected a JSON object; cannot resume from it")
+    return record
+
+
+def _stored_config(out: Path) -> dict[str, Any] | None:
+    record = _stored_record(out)
+    return None if record is None else record.get("config")
+
+
+def _earlier_calls(stored: dict[str, Any] | None) -> list[dict[str, Any]]:
+    """The timings of the earlier calls of a resumed job, oldest first: each call's stages (a
+    stage it finished has its seconds; what a resumed call reuses costs it almost nothing) and
+    its total ``seconds`` where it finished."""
+    if stored is None:
+        return []
+    earlier = list(stored.get("earlier_calls", []))
+    earlier.append({k: stored[k] for k in ("stages", "seconds") if k in stored})
+    return earlier
 
 
 #: Files a tuning stage writes at the top of ``tune/`` (trial runs sit in folders below it).
@@ -317,14 +339,18 @@ def reproduce(
         overwrite=overwrite,
         inputs=() if cfg.data is None else (cfg.data,),
     )
+    stored = None
     if resume and out.exists():
-        _check_resume(_stored_config(out), cfg.to_dict(), out)
+        stored = _stored_record(out)
+        _check_resume(None if stored is None else stored.get("config"), cfg.to_dict(), out)
     out.mkdir(parents=True, exist_ok=True)
     record: dict[str, Any] = {
         "config": cfg.to_dict(),
         "versions": versions(),
-        "stages": {},
+        "stages": {},  # this call's seconds per stage
     }
+    if stored is not None:  # a resumed job keeps the timings of the calls before this one
+        record["earlier_calls"] = _earlier_calls(stored)
     t_all = time.perf_counter()
 
     def save_record() -> None:

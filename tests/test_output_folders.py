@@ -167,6 +167,19 @@ def test_evaluate_folds_overwrite_replaces_its_own_and_refuses_without(earlier, 
     assert _tree(out) == before
 
 
+def test_evaluate_folds_resume_refuses_a_single_split_evaluation(earlier, tmp_path, no_figures):
+    """--resume continues an interrupted cross-validation; a single-split report in --out is
+    not one, and a cross-validation must not be written beside it."""
+    out = tmp_path / "single-eval"
+    one = ["evaluate", "--data", str(earlier["csv"]), "-e", "analytical", "--out", str(out),
+           "--no-figures", "--bootstrap", "20"]  # fmt: skip
+    assert runner.invoke(app, one).exit_code == 0
+    before = _tree(out)
+    result = runner.invoke(app, _evaluate(out, earlier["csv"], "--resume"))
+    _assert_refused(result, "--resume", "nothing to resume", "--overwrite")
+    assert _tree(out) == before
+
+
 def test_overwrite_refuses_to_delete_its_own_input(earlier, tmp_path):
     out = _copy(earlier["evaluate"], tmp_path)
     data = out / "mine.csv"

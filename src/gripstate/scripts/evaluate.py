@@ -303,7 +303,13 @@ def _check_crossval_folder(
 ) -> None:
     """``--out`` of ``evaluate --folds`` must be new, empty or an earlier evaluation's (which
     ``--overwrite`` deletes and ``--resume`` continues); anything else is refused untouched."""
-    from gripstate.crossval import check_output_folder, crossval_entry, report_entry
+    from gripstate.crossval import FOLDS_FILE, check_output_folder, crossval_entry, report_entry
+
+    if resume and out.is_dir() and _owns_crossval(out) and not (out / FOLDS_FILE).is_file():
+        raise ValueError(
+            f"--resume: {out} holds a single-split evaluation, not an interrupted "
+            f"cross-validation (no {FOLDS_FILE}): nothing to resume; --overwrite replaces it"
+        )
 
     def entry(rel: str, is_dir: bool) -> bool:
         return rel not in _OTHERS and (crossval_entry(rel, is_dir) or report_entry(rel, is_dir))

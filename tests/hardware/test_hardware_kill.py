@@ -137,6 +137,6 @@ def test_sigusr1_starts_a_new_grasp_in_a_running_live_session(url, tmp_path):
     assert sum("reset" in x for x in lines) == 1
     ds = load_dataset(rec)
     assert sorted(ds.grasp_ids) == ["live-000", "live-001"]
-    events = ds.metadata.provenance["recording"]["device_events"]
+    events = ds.metadata.provenance["recording"]["events"]
     assert [e["reset"]["source"] for e in events if "reset" in e] == ["SIGUSR1"]
     assert events[0]["reset"]["grasp"] == "live-001"

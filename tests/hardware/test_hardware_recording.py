@@ -265,7 +265,7 @@ def test_lost_gripper_is_reconnected_and_the_gap_is_missing_samples(tmp_path):
     assert done.missing == missing and done.gaps == 1
     prov = load_dataset(done.path).metadata.provenance["recording"]
     assert prov["first_gaps"] == [{"after_tick": 29, "missing": missing}]
-    assert prov["device_events"][0]["gap"]["device"] == "gripper"
+    assert prov["events"][0]["gap"]["device"] == "gripper"
 
 
 def test_a_device_that_stays_lost_ends_the_session_after_the_give_up_time():

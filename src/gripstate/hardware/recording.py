@@ -434,7 +434,7 @@ def finalise_journal(
         "missing_samples": missing,
         "gaps": len(gap_at),
         "first_gaps": gaps,
-        "device_events": events[:MAX_GAPS_LISTED],
+        "events": events[:MAX_GAPS_LISTED],  # device gaps and user resets, in order
         "late_ticks": late,
         "mode_flagged_samples": flagged,
         "journal": journal.name,

@@ -90,6 +90,44 @@ def test_registers_follow_the_manual_and_the_fingers_the_physics(tmp_path):
     assert read_truth(tmp_path / "truth.jsonl").q.shape[0] == twin.step_index
 
 
+def test_a_read_never_waits_for_a_physics_step_of_the_pacing_thread():
+    """With a pacing thread (read_steps=False, as serve-sim --physics runs it), the register
+    lock is not held during the physics step: a status read while a (here, slowed) step runs
+    answers at once, with the last finished tick; the pacing thread alone steps the twin."""
+    import threading
+
+    clock = FakeClock(100.0)
+    twin = GraspTwin(TwinConfig(object_name="soda_can"))
+    sim = PhysicsTwinGripper(twin, clock=clock, read_steps=False)
+    stepping, release = threading.Event(), threading.Event()
+    real_step = twin.step
+
+    def slow_step():
+        stepping.set()
+        release.wait(5.0)  # the physics "takes" until the test lets it go
+        return real_step()
+
+    twin.step = slow_step
+    clock.sleep(0.01)  # two control ticks are due
+    pacer = threading.Thread(target=sim.pace)
+    pacer.start()
+    try:
+        assert stepping.wait(5.0)
+        t0 = time.perf_counter()
+        status = sim.status()  # the old form waited here for the lock held by the step
+        waited = time.perf_counter() - t0
+        assert waited < 0.5, waited
+        assert twin.step_index == 0  # the read saw the state before the running step
+        assert status.positions(["A", "B", "C"]) == list(twin.reported_g().astype(int))
+    finally:
+        release.set()
+        pacer.join(5.0)
+    assert not pacer.is_alive() and twin.step_index == 2  # the pacer caught up with the clock
+    clock.sleep(0.004)
+    sim.status()
+    assert twin.step_index == 2  # a read does not step the physics
+
+
 def test_taxel_lines_over_tcp_carry_the_twins_raw_counts():
     clock = FakeClock(100.0)
     twin = GraspTwin(TwinConfig(object_name="soda_can"))

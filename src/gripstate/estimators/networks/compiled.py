@@ -30,9 +30,10 @@ then the ensemble mean, the variance (spread of the members' means, mean of thei
 variances, or both), the clip to the joint limits and its counts.
 
 Numba is optional (``pip install 'gripstate[fast]'``): :func:`numba_available` says whether it
-imports, and ``stream(backend="auto")`` falls back to NumPy without it. The kernel compiles on
-first use (about a second; cached on disk where Numba can write) when the stream is made,
-never inside the live loop. It agrees with the NumPy step to float32 rounding (tested).
+imports, and ``stream(backend="auto")`` falls back to NumPy without it. The kernel compiles when
+the first stream is made (about 4 s on 2 cores; then from Numba's on-disk cache where it can
+write one), never inside the live loop. It agrees with the NumPy step to float32 rounding
+(tests/estimators/test_estimators_compiled.py).
 """
 
 from __future__ import annotations
@@ -45,7 +46,7 @@ from gripstate.estimators.networks.config import NetworkConfig
 from gripstate.estimators.networks.features import feature_width
 from gripstate.hand import Hand
 
-__all__ = ["numba_available", "input_index", "CompiledStep", "STD_SOURCES"]
+__all__ = ["numba_available", "input_index", "tanh_rational", "CompiledStep", "STD_SOURCES"]
 
 # the std source codes of the kernel (``None`` -> 0: no std)
 STD_SOURCES = {None: 0, "head": 1, "spread": 2, "total": 3, "constant": 4}

@@ -195,3 +195,15 @@ def test_default_backend_is_numba_where_it_applies_else_numpy(monkeypatch):
     assert lstm.stream().backend == "numpy"  # without numba, NumPy
     with pytest.raises(ValueError, match=r"gripstate\[fast\]"):
         lstm.stream("numba")
+
+
+def test_a_recording_names_the_stream_backend_that_made_its_estimates():
+    from gripstate.estimators import load_estimator
+    from gripstate.hardware.live import LiveConfig, live_provenance
+
+    est, _, _ = _estimator(SHAPES["gripstate"])
+    prov = live_provenance(est, LiveConfig(), {"gripper": "fake"})
+    assert prov["stream_backend"] == est.stream_backend == est.stream().backend
+    assert prov["versions"]["numba"] != "" and "numba" in prov["versions"]
+    analytical = load_estimator("analytical", ROBOTIQ_3F)
+    assert live_provenance(analytical, LiveConfig(), {})["stream_backend"] is None

@@ -505,7 +505,7 @@ def joint_values(hand: Hand, q: np.ndarray | None) -> dict[str, float | None]:
 
 def versions() -> dict[str, str]:
     """Versions of what a live session depends on (stored in recordings)."""
-    return _versions(("gripstate", "numpy", "pandas", "pymodbus", "pyserial"))
+    return _versions(("gripstate", "numpy", "pandas", "pymodbus", "pyserial", "numba"))
 
 
 def _device_of(error: BaseException) -> str:
@@ -743,6 +743,8 @@ def live_provenance(
         "started_at_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "sources": sources,
         "estimator": estimator.describe(),
+        # a network's stream backend (numba or numpy: equal to float32 rounding), else None
+        "stream_backend": getattr(estimator, "stream_backend", None),
         "config": asdict(config),
         "versions": versions(),
         "ground_truth": "none (q_* are NaN); the live estimate is in qhat_*",

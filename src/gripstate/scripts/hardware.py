@@ -523,7 +523,8 @@ def live(
         console.print(
             f"{summary.samples} samples, {summary.grasps} grasp(s) in {summary.elapsed_s:.1f} s"
             f" ({summary.missing} missing, {summary.late} late ticks, {summary.overruns} "
-            f"overruns, {summary.mode_flagged} outside the grasp modes); {summary.timing()}",
+            f"overruns, {summary.mode_flagged} outside the grasp modes); {summary.timing()}"
+            + (f" ({backend} stream)" if (backend := getattr(est, "stream_backend", None)) else ""),
             highlight=False,
         )
 

@@ -230,11 +230,19 @@ class NetworkEstimator(Estimator):
         return self.predict_with_std(batch)[0]
 
     def stream(self, backend: str = "auto") -> Stream:
-        """A live stream; ``backend`` is ``"auto"``, ``"numpy"``, ``"onnxruntime"`` or
-        ``"torch"`` (see :mod:`.streams`; all give the same numbers)."""
+        """A live stream; ``backend`` is ``"auto"``, ``"numba"``, ``"numpy"``,
+        ``"onnxruntime"`` or ``"torch"`` (see :mod:`.streams`; all give the same numbers)."""
         from gripstate.estimators.networks.streams import make_stream
 
         return make_stream(self, backend)
+
+    @property
+    def stream_backend(self) -> str:
+        """The backend ``stream()`` runs on here (``"numba"`` or ``"numpy"``), without making
+        the stream; recordings store it."""
+        from gripstate.estimators.networks.streams import auto_backend
+
+        return auto_backend(self)
 
     def step_weights(self) -> Any:
         """The current weights as stacked float64 NumPy arrays (:class:`.step.StepWeights`);

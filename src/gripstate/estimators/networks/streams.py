@@ -45,6 +45,7 @@ from gripstate.estimators.networks.uncertainty import raw_variance
 
 __all__ = [
     "STREAM_BACKENDS",
+    "auto_backend",
     "make_stream",
     "NumbaStream",
     "NumpyStream",
@@ -66,6 +67,12 @@ def onnxruntime_available() -> bool:
     return True
 
 
+def auto_backend(est: Any) -> str:
+    """What ``"auto"`` means for ``est``: ``"numba"`` for an LSTM where Numba imports, else
+    ``"numpy"``."""
+    return "numba" if est.config.cell == "lstm" and numba_available() else "numpy"
+
+
 def make_stream(est: Any, backend: str = "auto") -> Stream:
     """A live stream of ``est`` (a ``NetworkEstimator``) on ``backend``."""
     if backend not in STREAM_BACKENDS:
@@ -80,9 +87,11 @@ def make_stream(est: Any, backend: str = "auto") -> Stream:
                 "backend 'numpy'"
             )
         return NumbaStream(est)
-    if backend == "auto" and compilable and numba_available():
+    if backend == "auto":
+        backend = auto_backend(est)
+    if backend == "numba":
         return NumbaStream(est)
-    if backend in ("auto", "numpy"):
+    if backend == "numpy":
         return NumpyStream(est)
     if backend == "torch":
         return TorchStream(est)

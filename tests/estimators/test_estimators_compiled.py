@@ -207,3 +207,24 @@ def test_a_recording_names_the_stream_backend_that_made_its_estimates():
     assert prov["versions"]["numba"] != "" and "numba" in prov["versions"]
     analytical = load_estimator("analytical", ROBOTIQ_3F)
     assert live_provenance(analytical, LiveConfig(), {})["stream_backend"] is None
+
+
+@needs_numba
+def test_the_kernel_compiles_without_a_writable_cache_folder(monkeypatch):
+    """A read-only install: Numba finds nowhere to cache and the kernel compiles uncached."""
+    import gripstate.estimators.networks.compiled as compiled
+
+    calls = []
+    real = compiled._build_kernel
+
+    def no_cache_folder(cache):
+        calls.append(cache)
+        if cache:
+            raise RuntimeError("cannot cache function 'step': no locator available")
+        return real(cache)
+
+    monkeypatch.setattr(compiled, "_KERNEL", None)
+    monkeypatch.setattr(compiled, "_build_kernel", no_cache_folder)
+    est, g, c = _estimator(SHAPES["entire-hand"])
+    q = est.stream("numba").step(g[0, 0], c[0, 0])
+    assert calls == [True, False] and np.isfinite(q).all()

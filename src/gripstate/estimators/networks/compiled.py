@@ -141,11 +141,15 @@ def _kernel() -> Any:
     """The compiled step (compiled, or loaded from Numba's cache, by the first stream)."""
     global _KERNEL
     if _KERNEL is None:
-        _KERNEL = _build_kernel()
+        try:
+            _KERNEL = _build_kernel(cache=True)
+        except RuntimeError:  # Numba finds no writable cache folder (a read-only install)
+            _KERNEL = _build_kernel(cache=False)
     return _KERNEL
 
 
-def _build_kernel() -> Any:
+def _build_kernel(cache: bool) -> Any:
+    """The kernel; ``cache``: keep the compiled code in Numba's on-disk cache."""
     import math
 
     import numba
@@ -156,14 +160,14 @@ def _build_kernel() -> Any:
     q0, q1, q2, q3 = (f32(v) for v in TANH_Q)
     half = f32(0.5)
 
-    @numba.njit(cache=True, nogil=True, fastmath=True, inline="always")
+    @numba.njit(cache=cache, nogil=True, fastmath=True, inline="always")
     def tanh(x):
         x = min(max(x, -cl), cl)
         x2 = x * x
         p = x * (p0 + x2 * (p1 + x2 * (p2 + x2 * (p3 + x2 * (p4 + x2 * (p5 + x2 * p6))))))
         return p / (q0 + x2 * (q1 + x2 * (q2 + x2 * q3)))
 
-    @numba.njit(cache=True, nogil=True, fastmath=True)
+    @numba.njit(cache=cache, nogil=True, fastmath=True)
     def affine(x, W, bias, z):
         """z (B, G) = bias (G,) + x (B, n) @ W (n, G), all C-contiguous. Four inputs at a time:
         each pass over a row of z does four multiply-adds per load and store of z, and the
@@ -185,7 +189,7 @@ def _build_kernel() -> Any:
                 for j in range(G):
                     zb[j] += v * wi[j]
 
-    @numba.njit(cache=True, nogil=True, fastmath=True)
+    @numba.njit(cache=cache, nogil=True, fastmath=True)
     def step(g, c, base, feat, pool, index, P, Z, plan, meta, consts, out):
         """base (n_base, F, J) rad; meta = [LSTM layers, K, B, O, variance head, std source,
         residual base (-1: none)]; consts = [var_unit (O), scale, lo, hi (F*J each)]; out

@@ -188,6 +188,9 @@ def main() -> None:
         default="gripstate,entire-hand-mb,equal-finger-mb",
         help="networks of the by-object comparison",
     )
+    ap.add_argument(
+        "--splits", default="grasp,object", help="which cross-validations: grasp, object or both"
+    )
     ap.add_argument("--workers", type=int, default=2, help="networks trained at once")
     ap.add_argument(
         "--refresh", action="store_true", help="only rebuild the numbers from finished folders"
@@ -205,7 +208,8 @@ def main() -> None:
         "command": f"python benchmarks/ablation.py --out OUT --folds {a.folds} "
         f"{budget} --worlds {a.worlds}"
         + (f" --variants {a.variants}" if a.variants else "")
-        + f" --compare {a.compare}",
+        + f" --compare {a.compare}"
+        + (f" --splits {a.splits}" if a.splits != "grasp,object" else ""),
         "epochs": a.epochs,
         "epoch_scale": None if a.epochs is not None else a.epoch_scale,
         "epochs_per_network": {n: rc.train.epochs for n, rc in {**all_models, **compare}.items()},
@@ -222,8 +226,10 @@ def main() -> None:
         return
     for w in a.worlds.split(","):
         ds = world_data(w, a.data, a.out)
-        for by_object in (False, True):
-            split = "object" if by_object else "grasp"
+        for split in a.splits.split(","):
+            if split not in ("grasp", "object"):
+                raise SystemExit(f"--splits: expected grasp and/or object, got {split!r}")
+            by_object = split == "object"
             models = compare if by_object else all_models
             m, val, wall, cpu = run_world(
                 ds, w, by_object, models, a.folds, a.out, a.bootstrap, a.workers

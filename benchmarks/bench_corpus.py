@@ -21,10 +21,11 @@ import json
 import multiprocessing as mp
 import os
 import shutil
-import sys
 import tempfile
 import time
 from pathlib import Path
+
+from _meta import run_meta, write_json
 
 from gripstate.hand import ROBOTIQ_3F
 from gripstate.sim.corpus import write_corpus
@@ -60,13 +61,8 @@ def main() -> None:
     ap.add_argument("--json", type=Path, default=None, help="write the metrics here")
     args = ap.parse_args()
     per_object = max(1, args.grasps // len(object_names()))
-    metrics: dict = {
-        "command": "python benchmarks/bench_corpus.py " + " ".join(sys.argv[1:]),
-        "nice": os.nice(0),
-        "cores": os.cpu_count(),
-        "workers": args.workers,
-        "load_before": [round(x, 2) for x in os.getloadavg()],
-    }
+    meta = run_meta(("gripstate", "numpy", "mujoco", "pandas", "pyarrow"), workers=args.workers)
+    metrics: dict = {"workers": args.workers}
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         base = ExperimentConfig(grasps_per_object=per_object, seed=1000)
@@ -123,11 +119,10 @@ def main() -> None:
         "parts": 50,
     }
     print("metadata of 5,000 grasps:", metrics["metadata_5000"])
-    metrics["load_after"] = [round(x, 2) for x in os.getloadavg()]
-    print("load average before", metrics["load_before"], "after", metrics["load_after"])
+    now = [round(x, 2) for x in os.getloadavg()]
+    print("load average before", meta["load_average_1_5_15_before"], "after", now)
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
+        write_json(args.json, meta, metrics)
 
 
 if __name__ == "__main__":

@@ -11,7 +11,7 @@ the frames cover, and a 95 % bootstrap interval of the mean over grasps. On the 
 condition it also labels with the camera clock shifted by a known offset and --estimate-offset.
 
 Run: MUJOCO_GL=egl python benchmarks/bench_label_mujoco.py [--grasps 6] [--exposure-ms 0 10]
-     [--max-frames N] [--out benchmarks/results/label_mujoco.json]
+     [--max-frames N] [--json benchmarks/results/label_mujoco.json]
 (--max-frames renders only the first N frames of each grasp: its start, approach and contact.)
 """
 
@@ -27,12 +27,12 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
+from _meta import run_meta, write_json  # noqa: E402
 
 from gripstate.dataset import load_dataset  # noqa: E402
 from gripstate.groundtruth.apriltag import load_layout  # noqa: E402
 from gripstate.groundtruth.camera import load_camera  # noqa: E402
 from gripstate.groundtruth.label import LabelConfig, discover_frames, label_dataset  # noqa: E402
-from gripstate.provenance import versions  # noqa: E402
 from gripstate.scripts.groundtruth import render_tag_rig  # noqa: E402
 from gripstate.sim.experiment import ExperimentConfig  # noqa: E402
 from gripstate.sim.tagged import CAMERAS, TagRigParams  # noqa: E402
@@ -160,12 +160,14 @@ def main() -> None:
         default=None,
         help="frames rendered per grasp after its 0.5 s pre-roll (default: all)",
     )
-    ap.add_argument("--out", type=Path, default=None, help="metrics JSON to write")
+    ap.add_argument("--json", "--out", dest="out", type=Path, default=None,
+                    help="metrics JSON to write")  # fmt: skip
     args = ap.parse_args()
     if args.table:
         print(table(args.table))
         return
-    results = {"versions": versions(), "rig": TagRigParams().__dict__, "conditions": []}
+    meta = run_meta(("gripstate", "numpy", "mujoco", "opencv-python-headless"))
+    results = {"rig": TagRigParams().__dict__, "conditions": []}
     with tempfile.TemporaryDirectory() as tmp:
         for e in args.exposure_ms:
             folder = Path(tmp) / f"exp{e:g}"
@@ -173,9 +175,7 @@ def main() -> None:
                 run_condition(folder, e / 1000, args.grasps, args.codec, args.max_frames)
             )
     if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(results, indent=2) + "\n")
-        print(f"wrote {args.out}")
+        write_json(args.out, meta, results)
 
 
 if __name__ == "__main__":

@@ -5,7 +5,7 @@ Prints ratios measured in this run:
   * one worker: grasps/s and the real-time factor (simulated seconds per wall second);
   * the default 60-grasp dataset with --workers 2 (goal: under 30 s on 2 cores).
 
-Run: python benchmarks/bench_sim.py [--workers 2] [--quick]
+Run: python benchmarks/bench_sim.py [--workers 2] [--quick] [--json PATH]
 """
 
 from __future__ import annotations
@@ -13,13 +13,17 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from pathlib import Path
 
 import mujoco
 import numpy as np
+from _meta import run_meta, write_json
 
 from gripstate.hand import ROBOTIQ_3F
 from gripstate.sim.experiment import ExperimentConfig, hand_variations, plan_grasps, simulate
 from gripstate.sim.grasp import place_clear
+
+GOAL_DATASET_S = 30.0  # the default dataset on 2 cores
 
 
 def bare_steps_per_s(config: ExperimentConfig) -> float:
@@ -37,10 +41,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--quick", action="store_true", help="20 grasps instead of 60")
+    ap.add_argument("--json", type=Path, default=None, help="also write the results here")
     args = ap.parse_args()
+    meta = run_meta(("gripstate", "numpy", "mujoco"), workers=args.workers, quick=args.quick)
     cfg = ExperimentConfig(grasps_per_object=1 if args.quick else 3)
     print(f"cores available: {os.cpu_count()}, mujoco {mujoco.__version__}")
-    print(f"bare mj_step (grasp scene, one core): {bare_steps_per_s(cfg):,.0f} steps/s")
+    bare = bare_steps_per_s(cfg)
+    print(f"bare mj_step (grasp scene, one core): {bare:,.0f} steps/s")
 
     one = ExperimentConfig(grasps_per_object=1)
     start = time.perf_counter()
@@ -54,6 +61,14 @@ def main() -> None:
         f"per core, real-time factor {sim_s / wall:.1f}x, {steps / wall:,.0f} steps/s "
         f"incl. Python, {len(ds.frame) / one.n_grasps:.0f} rows per grasp"
     )
+    one_worker = {
+        "grasps": one.n_grasps,
+        "seconds": wall,
+        "grasps_per_s": one.n_grasps / wall,
+        "real_time_factor": sim_s / wall,
+        "steps_per_s_with_python": steps / wall,
+        "rows_per_grasp": len(ds.frame) / one.n_grasps,
+    }
 
     start = time.perf_counter()
     ds = simulate(cfg, workers=args.workers, progress=False)
@@ -62,11 +77,22 @@ def main() -> None:
     moved = ds.metadata.provenance["summary"]["objects_moved_fraction"]
     print(
         f"default dataset, {cfg.n_grasps} grasps, --workers {args.workers}: {wall:.2f} s "
-        f"(goal < 30 s on 2 cores: {'met' if wall < 30 else 'NOT met'}); rows per grasp "
+        f"(goal < {GOAL_DATASET_S:.0f} s on 2 cores: "
+        f"{'met' if wall < GOAL_DATASET_S else 'NOT met'}); rows per grasp "
         f"{rows.min()}..{rows.max()} (mean {rows.mean():.0f}); objects moved in "
         f"{moved:.0%} of grasps; {np.isnan(ds.frame[ROBOTIQ_3F.q_columns].to_numpy()).mean():.1%}"
         f" of ground truth missing"
     )
+    if args.json is not None:
+        dataset = {
+            "grasps": cfg.n_grasps,
+            "workers": args.workers,
+            "seconds": wall,
+            "goal_seconds": GOAL_DATASET_S,
+            "objects_moved_fraction": moved,
+        }
+        results = {"bare_mj_steps_per_s": bare, "one_worker": one_worker, "dataset": dataset}
+        write_json(args.json, meta, results)
 
 
 if __name__ == "__main__":

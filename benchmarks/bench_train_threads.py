@@ -14,13 +14,15 @@ what chose ``train.threads``'s default (docs/networks.md).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
+
+from _meta import run_meta, write_json
 
 CHILD = """
 import sys, time
@@ -59,6 +61,7 @@ def main() -> None:
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
     counts = [int(t) for t in args.threads.split(",")]
+    meta = run_meta(("gripstate", "torch"), repeats=args.repeats, burners=args.burners)
     times: dict[str, list[float]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(args.repeats):
@@ -76,16 +79,23 @@ def main() -> None:
                         times.setdefault(f"{load}/{n}", []).append(s)
                         print(f"  {load}, {n} thread(s): {s:.2f} s", flush=True)
                         if args.json is not None:  # what was measured survives an interrupt
-                            report(times, args, table=False)
+                            report(times, args, meta, table=False)
                 finally:
                     for p in burners:
                         p.terminate()
                         p.wait(timeout=10)
-    report(times, args)
+    report(times, args, meta)
 
 
-def report(times: dict[str, list[float]], args: argparse.Namespace, table: bool = True) -> None:
-    """Print the table of what was measured so far and write the JSON (if asked)."""
+def report(
+    times: dict[str, list[float]],
+    args: argparse.Namespace,
+    meta: dict[str, Any],
+    table: bool = True,
+) -> None:
+    """Print the table of what was measured so far and write the JSON (if asked): every run's
+    seconds per setting ``LOAD/THREADS`` and the best of each; ``complete`` is false while the
+    runs are still going (or were interrupted)."""
     best = {k: min(v) for k, v in times.items()}
     quickest = min(best.values())
     rows = best.items() if table else []
@@ -101,23 +111,15 @@ def report(times: dict[str, list[float]], args: argparse.Namespace, table: bool 
         slow = f"{s / quiet:>15.2f}x" if quiet else ""
         print(f"{load:<10}{n:>8}{s:>10.2f}{s / quickest:>11.2f}x{slow}")
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(
-            json.dumps(
-                {
-                    "command": "python benchmarks/bench_train_threads.py " + " ".join(sys.argv[1:]),
-                    "model": args.model,
-                    "epochs": args.epochs,
-                    "cpu_count": os.cpu_count(),
-                    "burners": args.burners,
-                    "seconds": times,
-                    "best_seconds": best,
-                    "load_average_1min_at_end": os.getloadavg()[0],
-                },
-                indent=2,
-            )
-            + "\n"
-        )
+        results = {
+            "model": args.model,
+            "epochs": args.epochs,
+            "threads": [int(t) for t in args.threads.split(",")],
+            "complete": table,
+            "seconds": times,
+            "best_seconds": best,
+        }
+        write_json(args.json, meta, results, say=table)
 
 
 if __name__ == "__main__":

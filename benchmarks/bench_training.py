@@ -24,18 +24,19 @@ epoch costs the same).
 from __future__ import annotations
 
 import argparse
-import json
 import time
 
 import numpy as np
 import torch
+from _meta import run_meta, write_json
 
 from gripstate.dataset import load_dataset, split_grasps
 from gripstate.training import preset
 from gripstate.training.loop import FitState, fit, masked_loss
 from gripstate.training.train import prepare
 
-GOALS_S = {"entire-hand": 40.0, "equal-finger": 240.0}
+GOALS_S = {"entire-hand": 40.0, "equal-finger": 240.0}  # wall seconds for GOAL_EPOCHS
+GOAL_EPOCHS = 1000
 
 
 def recurrent_flops(cfg, n_in: int, steps: int) -> float:
@@ -101,19 +102,33 @@ def main() -> None:
     ap.add_argument("--baseline-epochs", type=int, default=100)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--models", default="entire-hand,equal-finger")
-    ap.add_argument("--packed", action="store_true", help="also time pack_padded_sequence")
+    ap.add_argument(
+        "--packed",
+        action="store_true",
+        help="also time pack_padded_sequence (slow: about 25x the plain loop)",
+    )
     ap.add_argument("--precision", default="float32", help="float32 or bfloat16 (autocast)")
     ap.add_argument("--json", help="write the results to this JSON file")
     args = ap.parse_args()
 
     torch.set_num_threads(args.threads)
+    meta = run_meta(("gripstate", "numpy", "torch"), threads=args.threads)
     ds = load_dataset(args.dataset)
     train_ids, _ = split_grasps(ds.grasp_ids, seed=0)
     big = matmul_gflops(1024, 1024, 1024)
     print(f"dataset {args.dataset}: {len(train_ids)} training grasps; torch {torch.__version__}, "
           f"{torch.get_num_threads()} threads")  # fmt: skip
     print(f"float32 matmul 1024^3: {big:.1f} GFLOP/s")
-    results = {"threads": args.threads, "matmul_gflops": big, "models": {}}
+    results = {
+        "threads": args.threads,
+        "epochs": args.epochs,
+        "goal_epochs": GOAL_EPOCHS,
+        "baseline_epochs": args.baseline_epochs,
+        "packed": args.packed,
+        "precision": args.precision,
+        "matmul_gflops": big,
+        "models": {},
+    }
     for name in args.models.split(","):
         cfg = preset(name, epochs=args.epochs, device="cpu", precision=args.precision)
         est, fit_t, val_t, split = prepare(ds, cfg, train_ids, torch.device("cpu"))
@@ -148,8 +163,8 @@ def main() -> None:
             "gflops": gf_ours,
             "plain_gflops": gf_plain,
             "step_matmul_gflops": step_gf,
-            "best_val_mae_rad": state.best_mae_rad,
-            "goal_seconds": GOALS_S.get(name) if args.epochs == 1000 else None,
+            "best_val_mae_rad": float(state.best_mae_rad),
+            "goal_seconds": GOALS_S.get(name),
         }
         if args.packed:
             n_packed = max(2, args.baseline_epochs // 10)
@@ -171,11 +186,12 @@ def main() -> None:
             print(f"  packed (pack_padded_sequence): {row['packed_seconds']:7.1f} s, "
                   f"{row['packed_slowdown_vs_plain']:.1f}x slower than plain")  # fmt: skip
         if row["goal_seconds"]:
-            ok = "meets" if ours < row["goal_seconds"] else "MISSES"
-            print(f"  goal < {row['goal_seconds']:.0f} s: {ok}")
+            at_goal = ours * GOAL_EPOCHS / args.epochs  # every full-batch epoch costs the same
+            how = "" if args.epochs == GOAL_EPOCHS else f", about {at_goal:.0f} s extrapolated"
+            ok = "meets" if at_goal < row["goal_seconds"] else "MISSES"
+            print(f"  goal < {row['goal_seconds']:.0f} s at {GOAL_EPOCHS} epochs{how}: {ok}")
     if args.json:
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump(results, fh, indent=2, default=float)
+        write_json(args.json, meta, results)
 
 
 if __name__ == "__main__":

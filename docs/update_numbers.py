@@ -68,7 +68,14 @@ def summarise(metrics: dict[str, Any], command: str) -> dict[str, Any]:
 
 
 def load_results() -> dict[str, dict[str, Any]]:
-    return {p.stem: json.loads(p.read_text(encoding="utf-8")) for p in RESULTS.glob("*.json")}
+    """docs/results/*.json by stem, and the benchmark files the renderers name by path
+    (``benchmarks/results/corpus``: a source with a ``/`` is that file under the root)."""
+    out = {p.stem: json.loads(p.read_text(encoding="utf-8")) for p in RESULTS.glob("*.json")}
+    for source, _ in RENDERERS.values():
+        path = ROOT / f"{source}.json"
+        if "/" in source and source not in out and path.is_file():
+            out[source] = json.loads(path.read_text(encoding="utf-8"))
+    return out
 
 
 # ---- renderers ----------------------------------------------------------------------------
@@ -362,7 +369,144 @@ def live_table(res: dict[str, Any]) -> str:
     return "\n" + "\n".join(lines) + "\n"
 
 
+def _ran(meta: dict[str, Any]) -> str:
+    """How loaded the machine was: 1-minute load average before / after, nice value, and the
+    share of the machine's CPU that other processes used during the run (where recorded)."""
+    before = meta["load_average_1_5_15_before"][0]
+    after = meta.get("load_average_1_5_15_after", [None])[0]
+    load = f"load average {before:.1f}" + ("" if after is None else f" before, {after:.1f} after")
+    text = f"{load}, nice {meta['nice']}"
+    other, wall = meta.get("cpu_seconds_other_processes"), meta.get("wall_seconds")
+    if other is not None and wall:
+        text += f", other processes {100 * other / (wall * meta['cpu_count']):.0f} % of the CPU"
+    return text
+
+
+def _met(ok: bool) -> str:
+    return "met" if ok else "missed"
+
+
+def analytical_summary(res: dict[str, Any]) -> str:
+    """benchmarks/bench_analytical.py's JSON: vectorised and step-by-step rates, the goal."""
+    v, s, goal = res["vectorised"], res["step_by_step"], res["goal_samples_per_s"]
+    return (
+        f"{v['samples_per_s'] / 1e6:.1f} M samples/s vectorised (goal {goal / 1e6:g} M, "
+        f"{_met(v['samples_per_s'] >= goal)}), {s['samples_per_s'] / 1e6:.2f} M/s step-by-step "
+        f"({s['us_per_sample']:.1f} µs per finger-sample), ratio {res['ratio']:.1f}x "
+        f"({_ran(res['meta'])})"
+    )
+
+
+def sim_summary(res: dict[str, Any]) -> str:
+    """benchmarks/bench_sim.py's JSON: one worker's rate, bare mj_step, the default dataset."""
+    one, d = res["one_worker"], res["dataset"]
+    return (
+        f"{one['grasps_per_s']:.1f} grasps/s per core, real-time factor "
+        f"{one['real_time_factor']:.0f}x, bare `mj_step` {res['bare_mj_steps_per_s'] / 1e3:.0f}k "
+        f"steps/s; default {d['grasps']}-grasp dataset in {d['seconds']:.1f} s with "
+        f"{d['workers']} workers (goal {d['goal_seconds']:.0f} s, "
+        f"{_met(d['seconds'] < d['goal_seconds'])}) ({_ran(res['meta'])})"
+    )
+
+
+def corpus_summary(res: dict[str, Any]) -> str:
+    """benchmarks/bench_corpus.py's JSON: the ``wide`` corpus's rates and CPU time per grasp."""
+    q, busy, cpu = res["wide_quiet"], res["wide_one_core_busy"], res["wide_cpu_per_grasp"]
+    return (
+        f"{_ran(res['meta'])}: {q['grasps_per_s']:.2f} grasps/s, {busy['grasps_per_s']:.2f} "
+        f"with one core busy ({q['grasps']} grasps each); {cpu['cpu_s_per_grasp']:.2f} CPU s "
+        f"per grasp, so 5,000 grasps in about {cpu['corpus_5000_min_on_idle_2_cores']:.1f} min "
+        f"on two idle cores ({q['corpus_5000_min']:.0f} min at this run's rate)"
+    )
+
+
+def train_threads_summary(res: dict[str, Any]) -> str:
+    """benchmarks/bench_train_threads.py's JSON: best wall time per thread count and load,
+    the quickest count beside the burner and the default of ``train.threads``."""
+    sys.path.insert(0, str(ROOT / "src"))
+    from gripstate.training.config import AUTO_THREADS
+
+    best, burners = res["best_seconds"], res["meta"]["burners"]
+    repeats = max(len(v) for v in res["seconds"].values())
+
+    def load(name: str) -> tuple[str, int | None]:
+        got = {n: best[f"{name}/{n}"] for n in res["threads"] if f"{name}/{n}" in best}
+        text = ", ".join(f"{n} thread{'s' * (n > 1)} {t:.1f} s" for n, t in got.items())
+        return text or "not measured", min(got, key=got.get) if got else None
+
+    quiet, q_best = load("quiet")
+    burner, b_best = load("burner")
+    text = (
+        f"{res['model'].replace('-', ' ')}, {res['epochs']} epochs, best of {repeats} "
+        f"({_ran(res['meta'])}): {quiet}; beside {burners} CPU burner{'s' * (burners > 1)} "
+        f"{burner}; quickest: {q_best} thread{'s' * (q_best != 1)} as is, {b_best} "
+        f"thread{'s' * (b_best != 1)} beside the burner; training's default (`train.threads` = "
+        f"0) is {AUTO_THREADS} thread{'s' * (AUTO_THREADS != 1)}"
+    )
+    return text if res.get("complete", True) else text + " (run not finished)"
+
+
+# the ground-truth goals (docs/groundtruth.md), two cameras, sharp video
+LABEL_GOALS = {"mean_deg": 0.5, "max_deg": 2.0, "labelled": 0.95}
+
+
+def label_summary(res: dict[str, Any]) -> str:
+    """benchmarks/bench_label_mujoco.py's JSON (sharp videos): two cameras' errors and share
+    labelled against the goals, and the clock-offset estimate's error."""
+    c = next(c for c in res["conditions"] if c["exposure_ms"] == 0)
+    r, o, g = c["both_finger"], c["clock_offset"], LABEL_GOALS
+    frames = f", first {c['max_frames']} frames" if c.get("max_frames") else ""
+    return (
+        f"2 cameras, sharp, {len(c['grasps'])} grasps{frames}: mean {r['mean_deg']:.2f} deg "
+        f"(goal {g['mean_deg']:g}, {_met(r['mean_deg'] <= g['mean_deg'])}) / max "
+        f"{r['max_deg']:.2f} deg (goal {g['max_deg']:g}, {_met(r['max_deg'] <= g['max_deg'])}), "
+        f"{100 * r['labelled']:.0f} % labelled (goal {100 * g['labelled']:.0f} %, "
+        f"{_met(r['labelled'] >= g['labelled'])}); offset error {1000 * o['error_s']:+.1f} ms "
+        f"(one frame {1000 * o['frame_period_s']:.0f} ms)"
+    )
+
+
+def training_summary(res: dict[str, Any]) -> str:
+    """benchmarks/bench_training.py's JSON: each network's training time, the plain padded
+    loop's and the recurrent GFLOP/s; the goals hold for ``goal_epochs`` (1000): at another
+    size the time there is extrapolated (every full-batch epoch costs the same) and says so."""
+    epochs, goal_epochs = res["epochs"], res.get("goal_epochs", 1000)
+    parts, gflops = [], []
+    for name, r in res["models"].items():
+        goal, at_goal = r.get("goal_seconds"), r["seconds"] * goal_epochs / epochs
+        if goal is None:
+            verdict = "no goal"
+        elif epochs == goal_epochs:
+            verdict = f"goal {goal:.0f} s, {_met(at_goal < goal)}"
+        else:
+            verdict = (
+                f"about {at_goal:.0f} s at {goal_epochs} epochs, extrapolated: goal {goal:.0f} s, "
+                f"{_met(at_goal < goal)}"
+            )
+        packed = f"; packed sequences {r['packed_seconds']:.0f} s" if "packed_seconds" in r else ""
+        parts.append(
+            f"{name.replace('-', ' ')} {r['seconds']:.1f} s ({verdict}; plain padded loop "
+            f"{r['plain_seconds']:.1f} s{packed})"
+        )
+        gflops.append(r["gflops"])
+    skipped = "" if res.get("packed") else "; packed-sequence baseline not run (no `--packed`)"
+    return (
+        f"{epochs} epochs, {res['threads']} threads, {res['precision']}, plain loop over "
+        f"{res['baseline_epochs']} epochs scaled: "
+        + ", ".join(parts)
+        + skipped
+        + f"; recurrent arithmetic of gripstate's loop {min(gflops):.0f}-{max(gflops):.0f} GFLOP/s"
+        f" against {res['matmul_gflops']:.0f} GFLOP/s for a 1024³ matmul ({_ran(res['meta'])})"
+    )
+
+
 RENDERERS: dict[str, tuple[str, Callable[[dict[str, Any]], str]]] = {
+    "bench.analytical": ("bench_analytical", analytical_summary),
+    "bench.sim": ("bench_sim", sim_summary),
+    "bench.corpus": ("benchmarks/results/corpus", corpus_summary),
+    "bench.train_threads": ("bench_train_threads", train_threads_summary),
+    "bench.label_mujoco": ("benchmarks/results/label_mujoco_sharp", label_summary),
+    "bench.training": ("bench_training", training_summary),
     "bench.stream.summary": ("bench_stream", stream_summary),
     "live.summary": ("live_ticks_gripstate", live_summary),
     "live.analytical": ("live_ticks_analytical", live_table),
@@ -394,7 +538,8 @@ def render_text(text: str, results: dict[str, dict[str, Any]], where: str = "") 
             raise KeyError(f"{where}: unknown metrics marker {name!r}; known: {sorted(RENDERERS)}")
         source, fn = RENDERERS[name]
         if source not in results:
-            raise KeyError(f"{where}: marker {name!r} needs docs/results/{source}.json")
+            path = f"{source}.json" if "/" in source else f"docs/results/{source}.json"
+            raise KeyError(f"{where}: marker {name!r} needs {path}")
         return m.group(1) + fn(results[source]) + m.group(4)
 
     return MARKER.sub(sub, text)

@@ -53,3 +53,37 @@ def test_a_hand_edited_number_is_caught_and_markers_need_their_file():
         tool.render_text("<!-- metrics:ablation.validation --><!-- /metrics -->", res)
     with pytest.raises(KeyError, match="unknown metrics marker"):
         tool.render_text("<!-- metrics:nope --><!-- /metrics -->", res)
+
+
+def test_benchmark_cells_judge_their_goals_and_name_their_file():
+    tool = _tool()
+    meta = {"load_average_1_5_15_before": [1.0, 1.0, 1.0], "nice": -10}
+    row = {"seconds": 41.0, "plain_seconds": 40.0, "gflops": 16.0, "goal_seconds": 40.0}
+    res = {
+        "meta": meta,
+        "epochs": 1000,
+        "threads": 2,
+        "precision": "float32",
+        "baseline_epochs": 100,
+        "packed": False,
+        "matmul_gflops": 300.0,
+        "models": {"entire-hand": row},
+    }
+    text = tool.training_summary(res)
+    assert "entire hand 41.0 s (goal 40 s, missed" in text
+    assert "packed-sequence baseline not run" in text and "load average 1.0, nice -10" in text
+    res["models"]["entire-hand"] = {**row, "seconds": 39.0}
+    assert "(goal 40 s, met" in tool.training_summary(res)
+    res["epochs"] = 500  # half the goal's epochs: 39 s -> about 78 s at 1000, extrapolated
+    assert "about 78 s at 1000 epochs, extrapolated: goal 40 s, missed" in tool.training_summary(
+        res
+    )
+    sim = {
+        "meta": meta,
+        "bare_mj_steps_per_s": 70e3,
+        "one_worker": {"grasps_per_s": 7.6, "real_time_factor": 41.0},
+        "dataset": {"grasps": 60, "seconds": 31.0, "workers": 2, "goal_seconds": 30.0},
+    }
+    assert "in 31.0 s with 2 workers (goal 30 s, missed)" in tool.sim_summary(sim)
+    with pytest.raises(KeyError, match="needs benchmarks/results/corpus.json"):
+        tool.render_text("<!-- metrics:bench.corpus --><!-- /metrics -->", {})

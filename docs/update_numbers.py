@@ -304,30 +304,42 @@ def stream_table(res: dict[str, Any]) -> str:
         for k in loads:
             r = res["results"][k][key]
             ratio = r.get("eager_over_p50")
-            row += [f"{r['p50_us']:.1f}, {r['p99_us']:.1f}", f"{ratio:.1f}x" if ratio else ""]
+            spread = r.get("p99_us_range")
+            p99 = f"{r['p99_us']:.1f}" + (f" [{spread[0]:.0f}, {spread[1]:.0f}]" if spread else "")
+            row += [f"{r['p50_us']:.1f}, {p99}", f"{ratio:.1f}x" if ratio else ""]
         lines.append("| " + " | ".join(row) + " |")
     la = ", ".join(f"{k} {res['results'][k]['load_average_1min']:.1f}" for k in loads)
     m = res["meta"]
     lines.append("")
     lines.append(
-        f"({m['steps']} steps after {m['warmup']} warm-up, nice {m['nice']}, torch eager on "
+        f"({m.get('repeats', 1)} passes of {m['steps']} steps after {m['warmup']} warm-up: the "
+        "median over passes, the p99 range in brackets; "
+        f"nice {m['nice']}, torch eager on "
         f"{m['torch_threads']} thread; 1-minute load average {la})"
     )
     return "\n" + "\n".join(lines) + "\n"
 
 
+STREAM_GOALS_US = (("entire-hand", 50.0), ("gripstate", 150.0))  # issue 10, p99
+
+
 def stream_summary(res: dict[str, Any]) -> str:
-    """One line for the README: the default (NumPy) step's p99 against the goals, both loads."""
+    """One line: the default backend's p99 against issue 10's goals, both loads."""
+    default = res["meta"].get("default_backend", {})
     out = []
     for load, r in res["results"].items():
         parts = []
-        for name, goal in (("entire-hand", 50.0), ("gripstate", 150.0)):
-            p99 = r[f"{name}/numpy"]["p99_us"]
+        for name, goal in STREAM_GOALS_US:
+            backend = default.get(name, "numpy")
+            row = r[f"{name}/{backend}"]
+            p99 = row["p99_us"]
+            lo, hi = row.get("p99_us_range", (p99, p99))
             parts.append(
-                f"{name} {p99:.0f} µs (goal {goal:.0f}, {'met' if p99 <= goal else 'missed'})"
+                f"{name} ({backend}) {p99:.0f} µs over passes {lo:.0f}-{hi:.0f} (goal "
+                f"{goal:.0f}, {'met' if p99 <= goal else 'missed'})"
             )
         out.append(f"{load}: " + ", ".join(parts))
-    return "NumPy p99 " + "; ".join(out)
+    return "default backend p99 " + "; ".join(out)
 
 
 LIVE_CONDITIONS = {"quiet": "as is (no burner)", "cpu_burner": "+ CPU burner"}

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import re
 import sys
 from collections.abc import Callable
@@ -23,7 +24,14 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results"
-FILES = ("README.md", "docs/networks.md", "docs/evaluation.md", "docs/hardware.md")
+FILES = (
+    "README.md",
+    "docs/networks.md",
+    "docs/evaluation.md",
+    "docs/hardware.md",
+    "docs/simulator.md",
+    "docs/groundtruth.md",
+)
 MARKER = re.compile(r"(<!-- metrics:([\w.\-]+) -->)(.*?)(<!-- /metrics -->)", re.DOTALL)
 PARTS = ("whole_motion", "end_state")
 
@@ -67,14 +75,24 @@ def summarise(metrics: dict[str, Any], command: str) -> dict[str, Any]:
     }
 
 
+def _read(path: Path) -> dict[str, Any]:
+    return json.loads(path.read_text(encoding="utf-8"))
+
+
 def load_results() -> dict[str, dict[str, Any]]:
-    """docs/results/*.json by stem, and the benchmark files the renderers name by path
-    (``benchmarks/results/corpus``: a source with a ``/`` is that file under the root)."""
-    out = {p.stem: json.loads(p.read_text(encoding="utf-8")) for p in RESULTS.glob("*.json")}
+    """docs/results/*.json by stem, and the files the renderers name by path: a source with a
+    ``/`` is that file under the root (``benchmarks/results/corpus``), one ending in ``/`` that
+    folder's JSON files by stem (``docs/results/cycles/``)."""
+    out = {p.stem: _read(p) for p in RESULTS.glob("*.json")}
     for source, _ in RENDERERS.values():
-        path = ROOT / f"{source}.json"
-        if "/" in source and source not in out and path.is_file():
-            out[source] = json.loads(path.read_text(encoding="utf-8"))
+        if "/" not in source or source in out:
+            continue
+        if source.endswith("/"):
+            files = sorted((ROOT / source).glob("*.json"))
+            if files:
+                out[source] = {p.stem: _read(p) for p in files}
+        elif (ROOT / f"{source}.json").is_file():
+            out[source] = _read(ROOT / f"{source}.json")
     return out
 
 
@@ -512,6 +530,242 @@ def training_summary(res: dict[str, Any]) -> str:
     )
 
 
+def _goal_cell(r: dict[str, Any], epochs: int, goal_epochs: int) -> str:
+    """A network's training-time goal (set for ``goal_epochs``), judged from a run of
+    ``epochs``: at another size the time at the goal's epochs is extrapolated and says so."""
+    goal, at_goal = r.get("goal_seconds"), r["seconds"] * goal_epochs / epochs
+    if goal is None:
+        return "no goal"
+    if epochs == goal_epochs:
+        return f"< {goal:.0f} s: {_met(at_goal < goal)}"
+    return f"< {goal:.0f} s: about {at_goal:.0f} s, extrapolated: {_met(at_goal < goal)}"
+
+
+def training_table(res: dict[str, Any]) -> str:
+    """benchmarks/bench_training.py's JSON as a table: each network's loop, the plain padded
+    loop, packed sequences where run, and the goal; the run and machine under it."""
+    epochs, goal_epochs, m = res["epochs"], res.get("goal_epochs", 1000), res["meta"]
+    lines = [
+        f"| {epochs} epochs, full batch | gripstate loop | plain padded loop | packed sequences "
+        f"| goal ({goal_epochs} epochs) |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for name, r in res["models"].items():
+        packed = (
+            f"{r['packed_seconds']:.0f} s ({r['packed_seconds'] / r['plain_seconds']:.1f}x the "
+            "plain loop)"
+            if "packed_seconds" in r
+            else "not run"
+        )
+        lines.append(
+            f"| {name.replace('-', ' ')} ({r['sequences']} sequences x {r['padded_length']} "
+            f"samples) | {r['seconds']:.1f} s ({r['gflops']:.1f} GFLOP/s) | "
+            f"{r['plain_seconds']:.1f} s | {packed} | {_goal_cell(r, epochs, goal_epochs)} |"
+        )
+    torch = m.get("versions", {}).get("torch", "?")
+    lines += [
+        "",
+        f"(`{m['command']}`: {m['cpu_count']} cores ({m.get('processor', '?')}), torch {torch}, "
+        f"{res['threads']} threads, {res['precision']}; the plain loop timed over "
+        f"{res['baseline_epochs']} epochs and scaled; {_ran(m)})",
+    ]
+    return "\n" + "\n".join(lines) + "\n"
+
+
+def training_arithmetic(res: dict[str, Any]) -> str:
+    """benchmarks/bench_training.py's JSON: the recurrent arithmetic's GFLOP/s against a large
+    matmul's and against a matmul of one time step's own shape (batch x hidden @ hidden x
+    gates, the hidden sizes from the presets)."""
+    sys.path.insert(0, str(ROOT / "src"))
+    from gripstate.training.config import PRESETS
+
+    shapes, steps, shares = [], [], []
+    for name, r in res["models"].items():
+        net = PRESETS[name].network
+        gates = {"lstm": 4, "gru": 3}[net.cell] * net.hidden
+        shapes.append(f"{r['sequences']}x{net.hidden} @ {net.hidden}x{gates}")
+        steps.append(f"{r['step_matmul_gflops']:.0f}")
+        shares.append(f"{100 * r['gflops'] / r['step_matmul_gflops']:.0f} %")
+    lengths = sorted({r["cut_length"] for r in res["models"].values()})
+    return (
+        f"The same run's float32 matmul ran at {res['matmul_gflops']:.0f} GFLOP/s (1024³) and at "
+        f"{' / '.join(steps)} GFLOP/s for a matrix product of one recurrent time step's own shape "
+        f"({', '.join(shapes)}): the recurrent arithmetic ran at {' and '.join(shares)} of what a "
+        f"single step's matmul can do, the rest being the sequential dependence of "
+        f"{'/'.join(str(n) for n in lengths)} small steps, forward and backward"
+    )
+
+
+def training_buckets(res: dict[str, Any]) -> str:
+    """benchmarks/bench_training.py's JSON: the buckets the cost model chose and the loop's
+    speed against the plain padded loop's."""
+    parts = []
+    for name, r in res["models"].items():
+        b = r["buckets"]
+        what = "one bucket" if len(b) == 1 else f"{len(b)} buckets"
+        parts.append(
+            f"{name.replace('-', ' ')} {what} (cut at {r['cut_length']} of {r['padded_length']} "
+            f"samples), {r['speedup']:.2f}x the plain loop's speed"
+        )
+    return "in the committed run: " + "; ".join(parts)
+
+
+def sim_detail(res: dict[str, Any]) -> str:
+    """benchmarks/bench_sim.py's JSON as docs/simulator.md's paragraph: the run, the machine,
+    each rate and the dataset goal."""
+    m, one, d = res["meta"], res["one_worker"], res["dataset"]
+    return (
+        f"`{m['command']}` on {m['cpu_count']} cores ({_ran(m)}; MuJoCo "
+        f"{m.get('versions', {}).get('mujoco', '?')}): bare `mj_step` of a grasp scene "
+        f"{res['bare_mj_steps_per_s'] / 1e3:.0f}k steps/s; one worker "
+        f"{one['grasps_per_s']:.1f} grasps/s per core over {one['grasps']} grasps, real-time "
+        f"factor {one['real_time_factor']:.0f}x ({one['steps_per_s_with_python'] / 1e3:.1f}k "
+        f"steps/s including the Python loop, sensors and camera; "
+        f"{one['rows_per_grasp']:.0f} rows per grasp); the default {d['grasps']}-grasp dataset "
+        f"with `--workers {d['workers']}` in {d['seconds']:.1f} s (goal < "
+        f"{d['goal_seconds']:.0f} s, {_met(d['seconds'] < d['goal_seconds'])})"
+    )
+
+
+def corpus_detail(res: dict[str, Any]) -> str:
+    """benchmarks/bench_corpus.py's JSON as docs/simulator.md's paragraph: the rates of the
+    default and ``wide`` worlds, beside a busy core, CPU time per grasp and the metadata."""
+    m, d, q, busy = res["meta"], res["default_quiet"], res["wide_quiet"], res["wide_one_core_busy"]
+    cpu, md = res["wide_cpu_per_grasp"], res["metadata_5000"]
+    why = (
+        " (shorter grasps: faster closing, partial closes)"
+        if q["grasps_per_s"] > d["grasps_per_s"]
+        else ""
+    )
+    return (
+        f"`{m['command']}` on {m['cpu_count']} cores ({_ran(m)}). {q['grasps']} grasps each, "
+        f"written as a dataset folder with `--workers {res['workers']}`: default world "
+        f"{d['grasps_per_s']:.2f} grasps/s, `wide` {q['grasps_per_s']:.2f} grasps/s{why}, "
+        f"`wide` with a CPU-burning process on one core {busy['grasps_per_s']:.2f} grasps/s "
+        f"({busy['grasps_per_s'] / q['grasps_per_s']:.2f}x of the run beside it). Extrapolated "
+        f"linearly to a 5,000-grasp `wide` corpus: {q['corpus_5000_min']:.0f} min, and "
+        f"{busy['corpus_5000_min']:.0f} min with one core busy, at that load. The "
+        f"load-independent figure: {cpu['cpu_s_per_grasp']:.2f} CPU seconds per randomised grasp "
+        f"(one worker, in process, {cpu['grasps']} grasps), so two idle cores would take about "
+        f"{cpu['corpus_5000_min_on_idle_2_cores']:.1f} min for 5,000 grasps (extrapolated). "
+        f"Metadata of 5,000 randomised grasps in {md['parts']} parts: rewritten after each part "
+        f"at {1000 * md['per_part_mb']:.0f} kB ({md['per_part_write_s']:.3f} s); the complete "
+        f"metadata (every draw) is {md['complete_mb']:.0f} MB, written once at the end "
+        f"({md['complete_write_s']:.1f} s)"
+    )
+
+
+DEG = 180.0 / math.pi
+PHASE_WORDS = {"reclosing": "re-closing"}
+
+
+def _phase_maes(m: dict[str, Any], name: str) -> str:
+    p = m["phases"]
+    return " / ".join(f"{p['estimators'][name][k]['mae'] * DEG:.2f}" for k in p["phases"])
+
+
+def _goal_misses(g: dict[str, Any]) -> list[tuple[str, float]]:
+    return [
+        (PHASE_WORDS.get(k, k), r["ratio_to_closing_only"])
+        for k, r in g["phases"].items()
+        if not r["goal_ratio_met"]
+    ]
+
+
+def cycles_summary(res: dict[str, dict[str, Any]]) -> str:
+    """docs/results/cycles/: per-phase MAE (deg) of gripstate's network trained on cycles and
+    of the analytical model on the grasp split, the closing-only network's opening error, and
+    the 1.2x goal on both splits."""
+    m, g, o = res["eval_cycles_grasp_split"], res["goal_grasp_split"], res["goal_object_split"]
+    phases = m["phases"]["phases"]
+    epochs = m["estimators"]["gripstate"]["description"]["training"]["config"]["train"]["epochs"]
+    closing_only = m["phases"]["estimators"]["gripstate (g-closing)"]["opening"]["mae"] * DEG
+    miss = _goal_misses(g)
+    miss_o = _goal_misses(o)
+    grasp = (
+        "missed while " + ", ".join(f"{k} ({r:.2f}x)" for k, r in miss)
+        if miss
+        else "met in every phase"
+    )
+    obj = (
+        f"missed on unseen objects in {len(miss_o)} of {len(o['phases'])} phases "
+        f"({', '.join(k for k, _ in miss_o)})"
+        if miss_o
+        else "met on unseen objects in every phase"
+    )
+    return (
+        f"with short training runs ({epochs} epochs), gripstate's network trained on cycles has "
+        f"{_phase_maes(m, 'gripstate')}° MAE while "
+        f"{' / '.join(PHASE_WORDS.get(k, k) for k in phases)}, against the analytical model's "
+        f"{_phase_maes(m, 'analytical')}°; the same network trained on closing grasps only errs "
+        f"by {closing_only:.2f}° while opening. The goal of at most 1.2x the closing-only error "
+        f"is {grasp} on the grasp split, and {obj}"
+    )
+
+
+def cycles_dataset(res: dict[str, dict[str, Any]]) -> str:
+    """docs/results/cycles/: the cycles dataset's size (seed, episodes, rows, mean duration)."""
+    d = res["analytical_rule_free_new"]["dataset"]
+    seconds = d["n_samples"] / d["n_grasps"] / d["sensor_rate_hz"]
+    return (
+        f"seed {d['provenance']['seed']}, {d['n_grasps']} episodes, {d['n_samples']} rows, "
+        f"{seconds:.1f} s per episode on average"
+    )
+
+
+def cycles_opening_rule(res: dict[str, dict[str, Any]]) -> str:
+    """docs/results/cycles/: the analytical model's opening-phase MAE (deg) under the old and
+    the new opening rule, free and fixed objects."""
+
+    def opening(stem: str) -> float:
+        return res[stem]["phases"]["estimators"]["analytical"]["opening"]["mae"] * DEG
+
+    return (
+        f"{opening('analytical_rule_free_old'):.2f} -> {opening('analytical_rule_free_new'):.2f}° "
+        f"with free objects, {opening('analytical_rule_fixed_old'):.2f} -> "
+        f"{opening('analytical_rule_fixed_new'):.2f}° with fixed ones"
+    )
+
+
+PRETRAINED = "src/gripstate/models/pretrained"
+
+
+def pretrained_shipped(res: dict[str, Any]) -> str:
+    """The shipped network's ``corpus.json``: the corpus it was trained on, its training, and
+    the size of the shipped folder (its files on disk)."""
+    c, t = res["corpus"], res["training"]
+    parts = c["parts"]
+    objects = sorted({o for p in parts for o in p["objects"]})
+    worlds = sorted({(p["config"].get("randomize") or {}).get("name", "none") for p in parts})
+    planned = sum(p.get("planned_grasps", p["grasps"]) for p in parts)
+    stopped = (
+        f"; the run was planned for {planned} grasps of "
+        f"{len(parts[0]['config']['objects'])} objects and stopped at {c['grasps']}"
+        if planned > c["grasps"]
+        else ""
+    )
+    folder = ROOT / PRETRAINED
+    size = sum(f.stat().st_size for f in folder.iterdir() if f.is_file())
+    weights = (folder / "model.safetensors").stat().st_size
+    last = (
+        ", the last one: still falling, more epochs would help"
+        if t["best_epoch"] == t["epochs"]
+        else ""
+    )
+    rates = sorted({p["sample_rate_hz"] for p in parts})
+    return (
+        f"corpus of {c['grasps']} grasps ({c['rows']} rows at "
+        f"{'/'.join(f'{r:g}' for r in rates)} Hz; {len(objects)} objects, every grasp its own "
+        f"{'/'.join(f'`{w}`' for w in worlds)} world; seed "
+        f"{', '.join(str(p['seed']) for p in parts)}{stopped}), built in "
+        f"{c['build_seconds']:.0f} s; `{t['command']}` trained it for {t['epochs']} of "
+        f"{t.get('epochs_planned', t['epochs'])} planned epochs in {t['seconds']:.0f} s on "
+        f"{t['threads']} torch thread{'s' * (t['threads'] != 1)} (best validation MAE "
+        f"{t['best_val_mae_rad']:.3f} rad at epoch {t['best_epoch']}{last}); the folder is "
+        f"{size / 1e6:.2f} MB (weights {weights / 1e3:.0f} kB)"
+    )
+
+
 RENDERERS: dict[str, tuple[str, Callable[[dict[str, Any]], str]]] = {
     "bench.analytical": ("bench_analytical", analytical_summary),
     "bench.sim": ("bench_sim", sim_summary),
@@ -519,6 +773,15 @@ RENDERERS: dict[str, tuple[str, Callable[[dict[str, Any]], str]]] = {
     "bench.train_threads": ("bench_train_threads", train_threads_summary),
     "bench.label_mujoco": ("benchmarks/results/label_mujoco_sharp", label_summary),
     "bench.training": ("bench_training", training_summary),
+    "bench.training.table": ("bench_training", training_table),
+    "bench.training.arithmetic": ("bench_training", training_arithmetic),
+    "bench.training.buckets": ("bench_training", training_buckets),
+    "bench.sim.detail": ("bench_sim", sim_detail),
+    "bench.corpus.detail": ("benchmarks/results/corpus", corpus_detail),
+    "pretrained.shipped": (f"{PRETRAINED}/corpus", pretrained_shipped),
+    "cycles.summary": ("docs/results/cycles/", cycles_summary),
+    "cycles.dataset": ("docs/results/cycles/", cycles_dataset),
+    "cycles.opening_rule": ("docs/results/cycles/", cycles_opening_rule),
     "bench.stream.summary": ("bench_stream", stream_summary),
     "live.summary": ("live_ticks_gripstate", live_summary),
     "live.analytical": ("live_ticks_analytical", live_table),
@@ -550,7 +813,13 @@ def render_text(text: str, results: dict[str, dict[str, Any]], where: str = "") 
             raise KeyError(f"{where}: unknown metrics marker {name!r}; known: {sorted(RENDERERS)}")
         source, fn = RENDERERS[name]
         if source not in results:
-            path = f"{source}.json" if "/" in source else f"docs/results/{source}.json"
+            path = (
+                source
+                if source.endswith("/")
+                else f"{source}.json"
+                if "/" in source
+                else f"docs/results/{source}.json"
+            )
             raise KeyError(f"{where}: marker {name!r} needs {path}")
         return m.group(1) + fn(results[source]) + m.group(4)
 

@@ -87,3 +87,31 @@ def test_benchmark_cells_judge_their_goals_and_name_their_file():
     assert "in 31.0 s with 2 workers (goal 30 s, missed)" in tool.sim_summary(sim)
     with pytest.raises(KeyError, match="needs benchmarks/results/corpus.json"):
         tool.render_text("<!-- metrics:bench.corpus --><!-- /metrics -->", {})
+
+
+def test_training_table_judges_its_goal_and_folder_sources_load():
+    tool = _tool()
+    meta = {"command": "x", "cpu_count": 2, "load_average_1_5_15_before": [1.0], "nice": 0}
+    row = {
+        "sequences": 41,
+        "padded_length": 330,
+        "seconds": 39.0,
+        "plain_seconds": 38.0,
+        "gflops": 6.0,
+        "goal_seconds": 40.0,
+    }
+    res = {
+        "meta": meta,
+        "epochs": 1000,
+        "threads": 2,
+        "precision": "float32",
+        "baseline_epochs": 100,
+        "models": {"entire-hand": row},
+    }
+    assert "| < 40 s: met |" in tool.training_table(res)
+    assert "| not run |" in tool.training_table(res)
+    res["epochs"] = 500  # 39 s at 500 epochs: about 78 s at 1000, extrapolated
+    assert "< 40 s: about 78 s, extrapolated: missed" in tool.training_table(res)
+    assert "goal_grasp_split" in tool.load_results()["docs/results/cycles/"]
+    with pytest.raises(KeyError, match="needs docs/results/cycles/"):
+        tool.render_text("<!-- metrics:cycles.summary --><!-- /metrics -->", {})

@@ -800,6 +800,11 @@ RENDERERS: dict[str, tuple[str, Callable[[dict[str, Any]], str]]] = {
     "ablation.comparison": ("ablation", ablation_comparison),
     "ablation.command": ("ablation", ablation_command),
     "ablation.goals": ("ablation", ablation_goals),
+    # the same tables at the presets' full epochs (benchmarks/ablation.py --splits grasp)
+    "ablation_full.validation": ("ablation_full", ablation_validation),
+    "ablation_full.comparison": ("ablation_full", ablation_comparison),
+    "ablation_full.command": ("ablation_full", ablation_command),
+    "ablation_full.goals": ("ablation_full", ablation_goals),
 }
 
 

@@ -77,19 +77,16 @@ def make_stream(est: Any, backend: str = "auto") -> Stream:
     """A live stream of ``est`` (a ``NetworkEstimator``) on ``backend``."""
     if backend not in STREAM_BACKENDS:
         raise ValueError(f"stream backend: expected one of {STREAM_BACKENDS}, got {backend!r}")
-    compilable = est.config.cell == "lstm"
+    if backend == "auto":
+        backend = auto_backend(est)
     if backend == "numba":
         if not numba_available():
             raise ValueError("stream backend 'numba' needs numba (pip install 'gripstate[fast]')")
-        if not compilable:
+        if est.config.cell != "lstm":
             raise ValueError(
                 f"stream backend 'numba': only an LSTM network, not a {est.config.cell}; use "
                 "backend 'numpy'"
             )
-        return NumbaStream(est)
-    if backend == "auto":
-        backend = auto_backend(est)
-    if backend == "numba":
         return NumbaStream(est)
     if backend == "numpy":
         return NumpyStream(est)

@@ -228,3 +228,44 @@ def test_the_kernel_compiles_without_a_writable_cache_folder(monkeypatch):
     est, g, c = _estimator(SHAPES["entire-hand"])
     q = est.stream("numba").step(g[0, 0], c[0, 0])
     assert calls == [True, False] and np.isfinite(q).all()
+
+
+@needs_numba
+def test_nan_inputs_give_what_the_numpy_stream_gives():
+    """A NaN contact reading propagates (NaN angles, counted as clipped, in both streams); a
+    NaN base estimate is 0 as an input (FeatureStream's nan_to_num) and NaN in the residual."""
+    est, g, c = _estimator(SHAPES["pretrained"])
+    fast, ref = est.stream("numba"), est.stream("numpy")
+    c_nan = c[0].copy()
+    c_nan[40:45, 1, 2] = np.nan  # a taxel of finger B reads NaN for five samples
+    base_real = [s.step for s in fast._base] + [s.step for s in ref.features._base.values()]
+
+    def with_nan(step):
+        def nan_now(g_, c_):
+            q = np.array(step(g_, c_), dtype=float)
+            if 20 <= nan_now.t < 25:
+                q[0, 1] = np.nan  # the analytical model has no estimate for A2 here
+            nan_now.t += 1
+            return q
+
+        nan_now.t = 0
+        return nan_now
+
+    for s, step in zip([*fast._base, *ref.features._base.values()], base_real, strict=True):
+        s.step = with_nan(step)
+    fast.reset()
+    ref.reset()
+    out = []
+    for t in range(g.shape[1]):
+        a, b = fast.step(g[0, t], c_nan[t]), ref.step(g[0, t], c_nan[t])
+        np.testing.assert_array_equal(np.isnan(a), np.isnan(b))
+        np.testing.assert_allclose(a[~np.isnan(a)], b[~np.isnan(b)], atol=2e-6, rtol=0)
+        out.append(a)
+    out = np.array(out)  # (T, F, J)
+    assert np.isfinite(out[:20]).all() and np.isfinite(out[25:40]).all()
+    assert np.isnan(out[20:25, 0, 1]).all()  # the residual adds the NaN base estimate ...
+    assert np.isfinite(np.delete(out[20:25].reshape(5, -1), 1, axis=1)).all()  # ... input 0
+    # the NaN reading reaches every finger (the hand context) and stays in cmax, the running
+    # maximum, for the rest of the grasp (in both streams: see the closing note)
+    assert np.isnan(out[40:]).all()
+    assert (fast.clamped_values, fast.clamped_samples) == (ref.clamped_values, ref.clamped_samples)

@@ -154,20 +154,27 @@ def _build_kernel(cache: bool) -> Any:
 
     import numba
 
+    # The network's arithmetic (tanh, affine, network) is compiled with full fast-math, which
+    # lets the compiler assume no NaN (the gate loops vectorise; without it the step was 2x
+    # slower). So NaN never reaches it: step(), compiled without "nnan"/"ninf", marks a row
+    # whose input holds a NaN as poisoned and gives it NaN outputs until the next reset,
+    # which is what NaN does in the NumPy step (it stays in the recurrent state).
+    fast = True
+    exact = {"reassoc", "contract", "nsz", "arcp", "afn"}
     f32 = np.float32
     cl = f32(TANH_CLAMP)
     p0, p1, p2, p3, p4, p5, p6 = (f32(v) for v in TANH_P)
     q0, q1, q2, q3 = (f32(v) for v in TANH_Q)
     half = f32(0.5)
 
-    @numba.njit(cache=cache, nogil=True, fastmath=True, inline="always")
+    @numba.njit(cache=cache, nogil=True, fastmath=fast, inline="always")
     def tanh(x):
         x = min(max(x, -cl), cl)
         x2 = x * x
         p = x * (p0 + x2 * (p1 + x2 * (p2 + x2 * (p3 + x2 * (p4 + x2 * (p5 + x2 * p6))))))
         return p / (q0 + x2 * (q1 + x2 * (q2 + x2 * q3)))
 
-    @numba.njit(cache=cache, nogil=True, fastmath=True)
+    @numba.njit(cache=cache, nogil=True, fastmath=fast)
     def affine(x, W, bias, z):
         """z (B, G) = bias (G,) + x (B, n) @ W (n, G), all C-contiguous. Four inputs at a time:
         each pass over a row of z does four multiply-adds per load and store of z, and the
@@ -189,59 +196,12 @@ def _build_kernel(cache: bool) -> Any:
                 for j in range(G):
                     zb[j] += v * wi[j]
 
-    @numba.njit(cache=cache, nogil=True, fastmath=True)
-    def step(g, c, base, feat, pool, index, P, Z, plan, meta, consts, out):
-        """base (n_base, F, J) rad; meta = [LSTM layers, K, B, O, variance head, std source,
-        residual base (-1: none)]; consts = [var_unit (O), scale, lo, hi (F*J each)]; out
-        (2, F, J) = q, std. Returns the clip counts ((-1, -1): g or c does not fit)."""
-        n_layers, K, B, n_out = meta[0], meta[1], meta[2], meta[3]
-        uncertainty, source, residual = meta[4], meta[5], meta[6]
-        F, S = c.shape
-        q, std = out[0], out[1]
-        Fq, J = q.shape
-        FJ = Fq * J
-        n_base = base.shape[0]
-        if g.shape[0] != Fq or F != Fq or pool.shape[0] != 2 * F + 2 * F * S + n_base * FJ + 2:
-            return -1, -1  # the caller raises: g or c does not fit the hand
-        var_unit = consts[:n_out]
-        scale = consts[n_out : n_out + FJ].reshape((Fq, J))
-        lo = consts[n_out + FJ : n_out + 2 * FJ].reshape((Fq, J))
-        hi = consts[n_out + 2 * FJ : n_out + 3 * FJ].reshape((Fq, J))
-        # ---- features: feat = [g_prev (F), cmax (F*S), first]; pool as in the docstring
-        first = feat[F + F * S] > 0.5
-        for f in range(F):
-            gf = g[f]
-            if first:
-                feat[f] = gf
-            pool[f] = gf
-            pool[F + F * S + f] = gf - feat[f]  # dg
-            feat[f] = gf
-            for s in range(S):
-                v = c[f, s]
-                m = feat[F + f * S + s]
-                if first or v > m or v != v:  # np.maximum, NaN included
-                    m = v
-                feat[F + f * S + s] = m
-                pool[F + f * S + s] = v
-                pool[2 * F + F * S + f * S + s] = m
-        feat[F + F * S] = 0.0
-        b0 = 2 * F + 2 * F * S
-        for m in range(n_base):
-            for f in range(F):
-                for j in range(J):
-                    v = base[m, f, j]
-                    pool[b0 + m * FJ + f * J + j] = 0.0 if v != v else v  # NaN -> 0
+    @numba.njit(cache=cache, nogil=True, fastmath=fast)
+    def network(P, Z, plan, n_layers, K, B):
+        """The LSTM layers, head and output of every member (inputs already in place)."""
         # ---- the plan: one row per layer, [weights, bias, inputs, outputs, then buffers]:
         # LSTM layers [W, b, n_in, 4H, xh, z, c, h], head layers [W, b, n_in, n_out, buf],
         # the output layer last [W, b, n_in, n_y, y]; offsets into P (weights) and Z (state)
-        r0 = plan[0]
-        xh0 = Z[r0[4] : r0[4] + K * B * r0[2]].reshape((K, B, r0[2]))
-        D0 = index.shape[1]
-        for b in range(B):
-            for j in range(D0):
-                v = f32(pool[index[b, j]])
-                for k in range(K):
-                    xh0[k, b, j] = v
         n_rows = plan.shape[0]
         for k in range(K):
             for layer in range(n_layers):
@@ -286,14 +246,80 @@ def _build_kernel(cache: bool) -> Any:
                 bias = P[r[1] : r[1] + K * n_o].reshape((K, n_o))
                 buf = Z[r[4] : r[4] + K * B * n_o].reshape((K, B, n_o))[k]
                 affine(top, W[k], bias[k], buf)
-                if row + 1 < n_rows:  # a head layer: ReLU
+                if row + 1 < n_rows:  # a head layer: ReLU (NaN stays NaN, as np.maximum)
                     for b in range(B):
                         for j in range(n_o):
-                            buf[b, j] = max(buf[b, j], f32(0.0))
+                            if buf[b, j] < 0.0:
+                                buf[b, j] = 0.0
                 top = buf  # the last: (B, O) rad, or (B, 2 O) with the log-variance
+
+    @numba.njit(cache=cache, nogil=True, fastmath=exact)
+    def step(g, c, base, feat, pool, index, P, Z, plan, meta, consts, out):
+        """base (n_base, F, J) rad; meta = [LSTM layers, K, B, O, variance head, std source,
+        residual base (-1: none)]; consts = [var_unit (O), scale, lo, hi (F*J each)]; out
+        (2, F, J) = q, std. Returns the clip counts ((-1, -1): g or c does not fit)."""
+        n_layers, K, B, n_out = meta[0], meta[1], meta[2], meta[3]
+        uncertainty, source, residual = meta[4], meta[5], meta[6]
+        F, S = c.shape
+        q, std = out[0], out[1]
+        Fq, J = q.shape
+        FJ = Fq * J
+        n_base = base.shape[0]
+        if g.shape[0] != Fq or F != Fq or pool.shape[0] != 2 * F + 2 * F * S + n_base * FJ + 2:
+            return -1, -1  # the caller raises: g or c does not fit the hand
+        var_unit = consts[:n_out]
+        scale = consts[n_out : n_out + FJ].reshape((Fq, J))
+        lo = consts[n_out + FJ : n_out + 2 * FJ].reshape((Fq, J))
+        hi = consts[n_out + 2 * FJ : n_out + 3 * FJ].reshape((Fq, J))
+        # ---- features: feat = [g_prev (F), cmax (F*S), poisoned (B), first]; pool as in the
+        # docstring
+        first = feat[feat.shape[0] - 1] > 0.5
+        for f in range(F):
+            gf = g[f]
+            if first:
+                feat[f] = gf
+            pool[f] = gf
+            pool[F + F * S + f] = gf - feat[f]  # dg
+            feat[f] = gf
+            for s in range(S):
+                v = c[f, s]
+                m = feat[F + f * S + s]
+                if first or v > m or v != v:  # np.maximum, NaN included
+                    m = v
+                feat[F + f * S + s] = m
+                pool[F + f * S + s] = v
+                pool[2 * F + F * S + f * S + s] = m
+        feat[feat.shape[0] - 1] = 0.0
+        b0 = 2 * F + 2 * F * S
+        for m in range(n_base):
+            for f in range(F):
+                for j in range(J):
+                    v = base[m, f, j]
+                    pool[b0 + m * FJ + f * J + j] = 0.0 if v != v else v  # NaN -> 0
+        # ---- the network input of every member; a row with a NaN input is poisoned
+        r0 = plan[0]
+        xh0 = Z[r0[4] : r0[4] + K * B * r0[2]].reshape((K, B, r0[2]))
+        D0 = index.shape[1]
+        poisoned = feat[F + F * S : F + F * S + B]
+        for b in range(B):
+            for j in range(D0):
+                v = pool[index[b, j]]
+                if v != v:
+                    poisoned[b] = 1.0
+                    v = 0.0  # NaN never enters the fast-math network
+                v = f32(v)
+                for k in range(K):
+                    xh0[k, b, j] = v
+        network(P, Z, plan, n_layers, K, B)
+        n_rows = plan.shape[0]
         # ---- ensemble mean and variance (rad^2), clip, counts
         r = plan[n_rows - 1]
         y = Z[r[4] : r[4] + K * B * r[3]].reshape((K, B, r[3]))
+        for b in range(B):
+            if poisoned[b] > 0.5:
+                for k in range(K):
+                    for j in range(y.shape[2]):
+                        y[k, b, j] = np.nan
         clipped_values = 0
         clipped_fingers = 0
         for f in range(Fq):
@@ -424,7 +450,7 @@ class CompiledStep:
         names = config.base_estimates
         self.base = np.zeros((len(names), F, J))  # (n_base, F, J) rad: write before each step
         residual = -1 if config.residual is None else names.index(config.residual)
-        self._feat = np.zeros(F + F * S + 1)
+        self._feat = np.zeros(F + F * S + B + 1)  # g_prev, cmax, poisoned rows, first
         self._pool = np.zeros(2 * F + 2 * F * S + len(names) * F * J + 2)
         self._pool[-1] = 1.0
         n_out = int(ow.shape[2] // (2 if uncertainty else 1))
@@ -467,6 +493,7 @@ class CompiledStep:
     def reset(self) -> None:
         """A new grasp: zero recurrent state, and ``dg = 0``, ``cmax = c`` at the next sample."""
         self._Z[:] = 0.0
+        self._feat[:] = 0.0  # no row poisoned
         self._feat[-1] = 1.0
 
     def step(self, g: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray, int, int]:

@@ -245,7 +245,11 @@ def ablation_comparison(res: dict[str, Any]) -> str:
                     f"| {w} | {split} | {n} | "
                     + " | ".join(f"{_r(t[p]['mean'])} {_ci(t[p]['ci'])}" for p in PARTS)
                     + f" | {diff[0]} | {diff[1]} | "
-                    + (f"{s['cpu_seconds']:.0f}" if n == "gripstate" else "")
+                    + (
+                        f"{s['cpu_seconds']:.0f}"
+                        if n == "gripstate" and s.get("cpu_seconds") is not None
+                        else ""
+                    )
                     + " |"
                 )
     return "\n" + "\n".join(lines) + "\n"
@@ -253,18 +257,26 @@ def ablation_comparison(res: dict[str, Any]) -> str:
 
 def ablation_goals(res: dict[str, Any]) -> str:
     """Issue 8's goals on the development worlds, judged from the held-out folds: by grasp,
-    gripstate's network has the lowest whole-motion mean on every world and no paired
-    difference fails; by object, it is no worse than the analytical model (its paired
-    difference does not fail)."""
+    gripstate's network has the lowest whole-motion mean of the estimators on every world (its
+    own ablation variants are not competitors) and no paired difference with them fails; by
+    object, it is no worse than the analytical model (its paired difference does not fail)."""
+    # the competitors are the other estimators (the paper's networks, the analytical model);
+    # gripstate's own ablation variants (kind "learned", e.g. no-augment) are not
+    variants = res.get("variants", {})
+
+    def competitor(n: str) -> bool:
+        return n == "gripstate" or variants.get(n, {}).get("kind", "other") != "learned"
+
     lines = []
     for w, splits in res["worlds"].items():
         g = splits.get("grasp")
         if g is not None:
-            means = {n: t["whole_motion"]["mean"] for n, t in g["test"].items()}
+            means = {n: t["whole_motion"]["mean"] for n, t in g["test"].items() if competitor(n)}
             best = min(means, key=means.get)
             fails = [
                 f"{n} ({p.replace('_', ' ')})"
                 for n, d in g["differences"].items()
+                if competitor(n)
                 for p, v in d.items()
                 if v["verdict"] == "fails"
             ]

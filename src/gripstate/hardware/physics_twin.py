@@ -115,6 +115,15 @@ class PhysicsTwinGripper(SimulatedGripper):
         """The Unix time the state after control tick ``step`` stands for."""
         return self._wall0 + step * self.twin.dt_s
 
+    def _tick_start(self, step: int) -> float:
+        """The clock time (s) at which control tick ``step`` starts (and tick ``step - 1``
+        ends)."""
+        return self._t0 + step * self.twin.dt_s
+
+    def _tick_due(self) -> bool:
+        """Whether the tick after the last finished one has ended by ``_now``."""
+        return self._tick_start(self.twin.step_index + 1) <= self._now + 1e-12
+
     def pace(self) -> float:
         """Step the physics up to the clock now; returns when the next tick is due (clock s).
 
@@ -126,10 +135,9 @@ class PhysicsTwinGripper(SimulatedGripper):
         while True:
             with self._lock:
                 self._now = max(self._now, self._clock())
-                due = self._t0 + (twin.step_index + 1) * twin.dt_s
-                if due > self._now + 1e-12:
-                    return due
-                self._drive(self._t0 + twin.step_index * twin.dt_s)
+                if not self._tick_due():
+                    return self._tick_start(twin.step_index + 1)
+                self._drive(self._tick_start(twin.step_index))
             adc = twin.step()  # the physics, outside the lock
             with self._lock:
                 self._sync()
@@ -143,8 +151,8 @@ class PhysicsTwinGripper(SimulatedGripper):
         if not self.read_steps:
             return
         twin = self.twin
-        while self._t0 + (twin.step_index + 1) * twin.dt_s <= self._now + 1e-12:
-            self._drive(self._t0 + twin.step_index * twin.dt_s)
+        while self._tick_due():
+            self._drive(self._tick_start(twin.step_index))
             adc = twin.step()
             self._sync()
             self._publish(adc)

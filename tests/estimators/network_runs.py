@@ -1,8 +1,11 @@
-"""Tiny network configs for the estimator tests (a few epochs each: seconds to train)."""
+"""Tiny network configs for the estimator tests (a few epochs each: seconds to train), and a
+grasp cycle's inputs."""
 
 from __future__ import annotations
 
 import dataclasses
+
+import numpy as np
 
 
 def tiny_configs() -> dict:
@@ -28,3 +31,18 @@ def tiny_configs() -> dict:
 
 
 TINY_RUNS = tuple(tiny_configs())
+
+
+def cycle_path(rng: np.random.Generator, n: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """Motor positions ``(n, T, 3)`` of a close, a dip under load, an opening and a re-close,
+    with random contacts ``(n, T, 3, 3)`` (a fresh contact pattern in each phase)."""
+    close = np.linspace(6, 150, 60)
+    dip = 150 - np.minimum(np.arange(10), 20 - np.arange(10)) * 0.9  # < the retreat, and back
+    opening = np.linspace(150, 40, 40)  # a partial opening
+    reclose = np.linspace(40, 160, 50)
+    g1 = np.concatenate([close, dip, opening, reclose])
+    g = np.stack([g1 + rng.integers(-1, 2, g1.shape) for _ in range(3 * n)], axis=-1)
+    g = g.reshape(len(g1), n, 3).transpose(1, 0, 2)
+    c = rng.uniform(0, 0.2, (n, len(g1), 3, 3))
+    c[:, 20:60] += 0.7  # contacts of the first closing
+    return g.astype(np.float64), c

@@ -11,12 +11,14 @@ import dataclasses
 
 import numpy as np
 import pytest
+from network_runs import cycle_path
 
 from gripstate.dataset.sequences import SequenceBatch
 from gripstate.estimators.networks import NetworkConfig, NetworkEstimator, Normalisation
 from gripstate.estimators.networks.compiled import input_index, numba_available, tanh_rational
 from gripstate.estimators.networks.estimator import input_names, network_arrays
 from gripstate.estimators.networks.fast import FastInput
+from gripstate.estimators.networks.features import contact_max
 from gripstate.estimators.networks.uncertainty import Calibration
 from gripstate.hand import ROBOTIQ_3F
 
@@ -43,17 +45,13 @@ def test_feature_table_builds_the_fast_input(layout, features):
     index = input_index(cfg, ROBOTIQ_3F)
     ref = FastInput(cfg, ROBOTIQ_3F)
     assert index.shape == ref.step(np.zeros(3), np.zeros((3, 3))).shape
-    rng = np.random.default_rng(5)
+    gs, cs = cycle_path(np.random.default_rng(5), n=1)  # a close, an opening, a re-close
+    cmax = contact_max(gs, cs)[0]
     ref.reset()
-    g = rng.uniform(0, 50, 3)
-    cmax = np.zeros((3, 3))
-    for t in range(20):
-        g_new = g + rng.integers(-1, 4, 3)
-        c = rng.uniform(0, 1, (3, 3))
-        cmax = c if t == 0 else np.maximum(cmax, c)
-        x = ref.step(g_new, c)
-        np.testing.assert_array_equal(_pool(g_new, c, g if t else g_new, cmax)[index], x)
-        g = g_new
+    for t in range(gs.shape[1]):
+        x = ref.step(gs[0, t], cs[0, t])
+        g_prev = gs[0, t - 1] if t else gs[0, t]
+        np.testing.assert_array_equal(_pool(gs[0, t], cs[0, t], g_prev, cmax[t])[index], x)
 
 
 def test_feature_table_places_the_base_estimates_after_the_contacts():
@@ -269,3 +267,12 @@ def test_nan_inputs_give_what_the_numpy_stream_gives():
     # maximum, for the rest of the grasp (in both streams: see the closing note)
     assert np.isnan(out[40:]).all()
     assert (fast.clamped_values, fast.clamped_samples) == (ref.clamped_values, ref.clamped_samples)
+
+
+@needs_numba
+def test_numba_stream_agrees_with_the_numpy_stream_through_an_opening_and_reclose():
+    est, _, _ = _estimator(SHAPES["gripstate"], seed=4)
+    g, c = cycle_path(np.random.default_rng(4))  # cmax starts over after the motor retreats
+    q_fast, _ = _run(est.stream("numba"), g, c)
+    q_ref, _ = _run(est.stream("numpy"), g, c)
+    np.testing.assert_allclose(q_fast, q_ref, atol=2e-6, rtol=0)

@@ -123,17 +123,27 @@ def test_export_metadata_names_hand_channels_rate_version_opset_and_config(tiny_
     inputs = [i.name for i in m.graph.input]
     outputs = [o.name for o in m.graph.output]
     # every layer's state, of every member (K = 4) of the ensemble, is explicit
-    assert inputs == ["g", "c", "started_in", "g_prev_in", "cmax_in", "h_in_0", "c_in_0"]
+    assert inputs == [
+        "g",
+        "c",
+        "started_in",
+        "g_prev_in",
+        "cmax_in",
+        "peak_in",
+        "h_in_0",
+        "c_in_0",
+    ]
     assert outputs == [
         "q",
         "clamped",
         "started_out",
         "g_prev_out",
         "cmax_out",
+        "peak_out",
         "h_out_0",
         "c_out_0",
     ]
-    dims = [d.dim_value for d in m.graph.input[5].type.tensor_type.shape.dim]
+    dims = [d.dim_value for d in m.graph.input[6].type.tensor_type.shape.dim]
     assert dims == [4, 3, cfg["network"]["hidden"]]
     two = tmp_path / "gru.onnx"
     assert _cli("export", tiny_runs["gru2-uncertainty"], "--out", two).exit_code == 0
@@ -145,6 +155,7 @@ def test_export_metadata_names_hand_channels_rate_version_opset_and_config(tiny_
         "started_out",
         "g_prev_out",
         "cmax_out",
+        "peak_out",
         "h_out_0",
         "h_out_1",
     ]

@@ -10,6 +10,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from network_runs import cycle_path
 
 from gripstate.estimators.networks import NetworkConfig
 from gripstate.estimators.networks.fast import FastInput, FastStep
@@ -105,15 +106,12 @@ def test_fast_input_equals_feature_stream_and_hand_input(layout, features):
     width = hand_input(np.zeros((3, fast._D)), layout).shape
     slot = np.zeros((2, *width), np.float32)[0]  # like FastStep.x_in[0]
     into = FastInput(cfg, ROBOTIQ_3F, out=slot)
-    rng = np.random.default_rng(3)
-    for _ in range(2):  # two grasps: reset restarts dg and cmax
+    gs, cs = cycle_path(np.random.default_rng(3))  # a close, an opening, a re-close
+    for n in range(2):  # two grasps: reset restarts dg and cmax
         ref.reset()
         fast.reset()
         into.reset()
-        g = rng.uniform(0, 50, 3)
-        for _ in range(30):
-            g = g + rng.integers(-1, 4, 3)
-            c = rng.uniform(0, 1, (3, 3))
+        for g, c in zip(gs[n], cs[n], strict=True):
             feats, _ = ref.step(g, c)
             np.testing.assert_array_equal(fast.step(g, c), hand_input(feats, layout))
             np.testing.assert_allclose(  # written straight into a float32 slot

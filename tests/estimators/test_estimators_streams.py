@@ -170,3 +170,30 @@ def test_outputs_are_clipped_to_the_joint_limits_and_counted(tiny_data, tiny_run
     assert "clipped to the joint limits" in r.output
     prov = load_dataset(out).metadata.provenance
     assert prov["clamped_to_joint_limits"] == est.last_clamped
+
+
+def test_every_backend_agrees_with_the_batch_prediction_through_an_opening(tiny_runs):
+    """Over a close, an opening and a re-close (``cmax`` starts over when the motor retreats)
+    every live backend gives what the whole-sequence prediction gives."""
+    from network_runs import cycle_path
+
+    from gripstate.dataset.sequences import SequenceBatch
+
+    est = load_run(tiny_runs["gripstate"])
+    g, c = cycle_path(np.random.default_rng(7))
+    N, T = g.shape[:2]
+    batch = SequenceBatch(
+        grasps=[f"cycle-{n}" for n in range(N)],
+        objects=["box"] * N,
+        fingers=est.hand.finger_names,
+        t=np.tile(np.arange(T) / 50.0, (N, 1)),
+        g=g,
+        c=c,
+        q=np.full((N, T, 3, 3), np.nan),
+        lengths=np.full(N, T),
+    )
+    whole = np.asarray(est.predict(batch))  # (N, T, F, J)
+    for backend in ["torch", *_backends(est)]:
+        s = est.stream(backend)
+        for n in range(N):
+            np.testing.assert_allclose(_run_stream(s, batch, n), whole[n], atol=2e-5, rtol=0)

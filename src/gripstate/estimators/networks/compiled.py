@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from gripstate.estimators.networks.config import NetworkConfig
-from gripstate.estimators.networks.features import feature_width
+from gripstate.estimators.networks.features import CMAX_RETREAT_COUNTS, feature_width
 from gripstate.hand import Hand
 
 __all__ = ["numba_available", "input_index", "tanh_rational", "CompiledStep", "STD_SOURCES"]
@@ -256,8 +256,9 @@ def _build_kernel(cache: bool) -> Any:
     @numba.njit(cache=cache, nogil=True, fastmath=exact)
     def step(g, c, base, feat, pool, index, P, Z, plan, meta, consts, out):
         """base (n_base, F, J) rad; meta = [LSTM layers, K, B, O, variance head, std source,
-        residual base (-1: none)]; consts = [var_unit (O), scale, lo, hi (F*J each)]; out
-        (2, F, J) = q, std. Returns the clip counts ((-1, -1): g or c does not fit)."""
+        residual base (-1: none)]; consts = [var_unit (O), scale, lo, hi (F*J each), cmax
+        retreat (counts)]; out (2, F, J) = q, std. Returns the clip counts ((-1, -1): g or c
+        does not fit)."""
         n_layers, K, B, n_out = meta[0], meta[1], meta[2], meta[3]
         uncertainty, source, residual = meta[4], meta[5], meta[6]
         F, S = c.shape
@@ -271,9 +272,11 @@ def _build_kernel(cache: bool) -> Any:
         scale = consts[n_out : n_out + FJ].reshape((Fq, J))
         lo = consts[n_out + FJ : n_out + 2 * FJ].reshape((Fq, J))
         hi = consts[n_out + 2 * FJ : n_out + 3 * FJ].reshape((Fq, J))
-        # ---- features: feat = [g_prev (F), cmax (F*S), poisoned (B), first]; pool as in the
-        # docstring
+        retreat = consts[n_out + 3 * FJ]
+        # ---- features: feat = [g_prev (F), cmax (F*S), poisoned (B), peak (F), first]; pool
+        # as in the docstring; cmax as features.contact_max
         first = feat[feat.shape[0] - 1] > 0.5
+        p0 = F + F * S + B
         for f in range(F):
             gf = g[f]
             if first:
@@ -281,10 +284,15 @@ def _build_kernel(cache: bool) -> Any:
             pool[f] = gf
             pool[F + F * S + f] = gf - feat[f]  # dg
             feat[f] = gf
+            peak = feat[p0 + f]
+            start = first or gf < peak - retreat
+            if start or gf > peak or gf != gf:  # np.maximum, NaN included
+                peak = gf
+            feat[p0 + f] = peak
             for s in range(S):
                 v = c[f, s]
                 m = feat[F + f * S + s]
-                if first or v > m or v != v:  # np.maximum, NaN included
+                if start or v > m or v != v:  # np.maximum, NaN included
                     m = v
                 feat[F + f * S + s] = m
                 pool[F + f * S + s] = v
@@ -450,7 +458,7 @@ class CompiledStep:
         names = config.base_estimates
         self.base = np.zeros((len(names), F, J))  # (n_base, F, J) rad: write before each step
         residual = -1 if config.residual is None else names.index(config.residual)
-        self._feat = np.zeros(F + F * S + B + 1)  # g_prev, cmax, poisoned rows, first
+        self._feat = np.zeros(F + F * S + B + F + 1)  # g_prev, cmax, poisoned rows, peak, first
         self._pool = np.zeros(2 * F + 2 * F * S + len(names) * F * J + 2)
         self._pool[-1] = 1.0
         n_out = int(ow.shape[2] // (2 if uncertainty else 1))
@@ -461,6 +469,7 @@ class CompiledStep:
         self._consts = np.concatenate(
             [np.broadcast_to(var_unit, (n_out,))]
             + [np.broadcast_to(a, (F, J)).ravel() for a in (scale, lower, upper)]
+            + [np.array([CMAX_RETREAT_COUNTS])]
         ).astype(np.float64)
         self._out = np.zeros((2, F, J))
         self.q, self.std = self._out[0], self._out[1]

@@ -12,16 +12,18 @@ input               shape      meaning
 ``c``               (F, S)     contact readings in [0, 1]
 ``started_in``      (1,)       0 at the first sample of a grasp, else 1 (with dg or cmax)
 ``g_prev_in``       (F,)       the previous sample's g (with the ``dg`` feature)
-``cmax_in``         (F, S)     the running maximum of c so far (with the ``cmax`` feature)
+``cmax_in``         (F, S)     the running maximum of c this closing (with the ``cmax`` feature)
+``peak_in``         (F,)       the motor's highest position this closing (with ``cmax``; see
+                               :func:`.features.contact_max`)
 ``h_in_L``          (K, B, H)  hidden state of recurrent layer L, every member
 ``c_in_L``          (K, B, H)  cell state of LSTM layer L
 ==================  =========  ==========================================================
 
 Outputs: ``q (F, J)`` rad, inside the hand's joint limits; ``clamped (F, J)`` bool, where the
 network's estimate was outside them; ``q_std (F, J)`` rad with an uncertainty head; and every
-state input's successor (``started_out``, ``g_prev_out``, ``cmax_out``, ``h_out_L``,
-``c_out_L``), to be fed back at the next sample. A new grasp starts from all-zero state
-(the metadata lists the state pairs and their shapes). All tensors are float32.
+state input's successor (``started_out``, ``g_prev_out``, ``cmax_out``, ``peak_out``,
+``h_out_L``, ``c_out_L``), to be fed back at the next sample. A new grasp starts from all-zero
+state (the metadata lists the state pairs and their shapes). All tensors are float32.
 
 The graph is built with :mod:`onnx.helper` from the same stacked weights as the NumPy step
 (:mod:`.step`), in opset :data:`OPSET`, and carries ``metadata_props``: the hand, the channel
@@ -39,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from gripstate.estimators.networks.features import CMAX_RETREAT_COUNTS
 from gripstate.estimators.networks.step import StepWeights, step_weights
 from gripstate.provenance import json_default, versions
 
@@ -86,6 +89,7 @@ def state_spec(est: Any) -> list[dict[str, Any]]:
         out.append(("g_prev_in", "g_prev_out", [F]))
     if "cmax" in cfg.features:
         out.append(("cmax_in", "cmax_out", [F, S]))
+        out.append(("peak_in", "peak_out", [F]))
     for layer in range(cfg.layers):
         shape = [cfg.ensemble, B, cfg.hidden]
         out.append((f"h_in_{layer}", f"h_out_{layer}", shape))
@@ -150,8 +154,13 @@ def _features(gr: _Graph, est: Any) -> str:
             dg = gr.op("Mul", gr.op("Sub", "g", "g_prev_in"), "started_in")  # 0 at the start
             gr.op("Identity", "g", out="g_prev_out")
             parts.append(gr.op("Unsqueeze", dg, axis1))
-        elif f == "cmax":
-            cmax = gr.op("Where", started, gr.op("Max", "cmax_in", "c"), "c", out="cmax_out")
+        elif f == "cmax":  # features.contact_max: start over at a grasp's start or a retreat
+            retreat = gr.const([CMAX_RETREAT_COUNTS], "retreat")
+            back = gr.op("Less", "g", gr.op("Sub", "peak_in", retreat))  # (F,) bool
+            start = gr.op("Or", gr.op("Not", started), back)
+            gr.op("Where", start, "g", gr.op("Max", "peak_in", "g"), out="peak_out")
+            start2 = gr.op("Unsqueeze", start, axis1)  # (F, 1)
+            cmax = gr.op("Where", start2, "c", gr.op("Max", "cmax_in", "c"), out="cmax_out")
             parts.append(cmax)
     return gr.op("Concat", *parts, axis=1)  # (F, D)
 

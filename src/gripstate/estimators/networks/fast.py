@@ -31,7 +31,7 @@ from __future__ import annotations
 import numpy as np
 
 from gripstate.estimators.networks.config import NetworkConfig
-from gripstate.estimators.networks.features import feature_width
+from gripstate.estimators.networks.features import CMAX_RETREAT_COUNTS, feature_width
 from gripstate.estimators.networks.step import StepWeights
 from gripstate.hand import Hand
 
@@ -205,6 +205,7 @@ class FastInput:
         self._c = np.zeros((F, S))
         self._g_prev = np.zeros(F)
         self._cmax = np.zeros((F, S))
+        self._peak = np.zeros(F)  # the motor's highest position this closing, counts
         self._D = D
         self.reset()
 
@@ -220,10 +221,16 @@ class FastInput:
         cv[:] = np.reshape(c, (self.F, self.S))
         if self._first:  # dg = 0 and cmax = c at a grasp's first sample
             self._g_prev[:] = gv
+            self._peak[:] = gv
             self._cmax[:] = cv
             self._first = False
-        else:
+        else:  # features.contact_max, one sample
+            start = gv < self._peak - CMAX_RETREAT_COUNTS
+            np.maximum(self._peak, gv, out=self._peak)
             np.maximum(self._cmax, cv, out=self._cmax)
+            if start.any():
+                self._peak[start] = gv[start]
+                self._cmax[start] = cv[start]
         if "g" in cols:
             feats[:, cols["g"].start] = gv
         if "c" in cols:

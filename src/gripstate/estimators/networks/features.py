@@ -13,7 +13,9 @@ feature                 width  meaning
 ``g``                   1      motor position, counts
 ``c``                   S      contact readings in [0, 1]
 ``dg``                  1      g[t] - g[t-1], counts (0 at the first sample)
-``cmax``                S      running maximum of each contact reading since the grasp began
+``cmax``                S      running maximum of each contact reading over the current closing
+                               motion: since the grasp began, or since the finger's motor last
+                               retreated (see :func:`contact_max`)
 ``openloop``            J      the open-loop estimate (free closing of g), rad
 ``analytical``          J      Franchi & Hauser's hybrid-model estimate, rad
 ======================  =====  ===============================================================
@@ -29,12 +31,61 @@ from gripstate.estimators.networks.config import NetworkConfig
 from gripstate.hand import Hand
 
 __all__ = [
+    "CMAX_RETREAT_COUNTS",
+    "contact_max",
     "feature_width",
     "feature_names",
     "base_estimator",
     "batch_features",
     "FeatureStream",
 ]
+
+
+#: How far (motor register counts) a finger's motor must fall below its highest position of the
+#: current closing before ``cmax`` starts over. Above the largest dip of a closing motion in the
+#: simulated datasets (10 counts: the motor yields a little under load), well below an opening
+#: (the hand opens over about 230 counts), so ``cmax`` of a closing-only grasp is the plain
+#: running maximum, and a re-close after an opening does not inherit the last grasp's contacts.
+CMAX_RETREAT_COUNTS = 16.0
+
+
+def contact_max(
+    g: np.ndarray, c: np.ndarray, retreat_counts: float = CMAX_RETREAT_COUNTS
+) -> np.ndarray:
+    """The ``cmax`` feature of whole sequences: the running maximum of each contact reading over
+    the current closing motion of its finger.
+
+    Per finger, with ``peak`` the highest motor position since the last start::
+
+        start at t = 0 or when g[t] < peak[t-1] - retreat_counts:
+            peak[t] = g[t];                 cmax[t] = c[t]
+        else:
+            peak[t] = max(peak[t-1], g[t]); cmax[t] = max(cmax[t-1], c[t])
+
+    While the hand opens, ``cmax`` therefore starts over every ``retreat_counts`` counts and ends
+    near the open hand's readings; closing again, it rises only with the new contacts.
+
+    Args:
+        g: ``(N, T, F)`` motor positions, counts.
+        c: ``(N, T, F, S)`` contact readings.
+        retreat_counts: the retreat that starts a new closing motion, counts.
+    Returns:
+        ``(N, T, F, S)``, NaN where ``np.maximum`` gives NaN (a NaN reading stays until a start).
+    """
+    g = np.asarray(g, dtype=np.float64)
+    c = np.asarray(c, dtype=np.float64)
+    out = np.empty(np.broadcast_shapes(c.shape), dtype=np.float64)
+    if c.shape[1] == 0:
+        return out
+    peak = g[:, 0].copy()  # (N, F)
+    m = c[:, 0].copy()  # (N, F, S)
+    out[:, 0] = m
+    for t in range(1, c.shape[1]):
+        start = g[:, t] < peak - retreat_counts  # (N, F)
+        peak = np.where(start, g[:, t], np.maximum(peak, g[:, t]))
+        m = np.where(start[..., None], c[:, t], np.maximum(m, c[:, t]))
+        out[:, t] = m
+    return out
 
 
 def feature_width(name: str, hand: Hand) -> int:
@@ -123,7 +174,7 @@ def batch_features(
             dg[:, 1:] = g[:, 1:] - g[:, :-1]
             parts.append(dg[..., None])
         elif f == "cmax":
-            parts.append(np.maximum.accumulate(c, axis=1))
+            parts.append(contact_max(g, c))
         else:
             parts.append(_fill_padding(base[f], batch.lengths))
     return np.concatenate(parts, axis=-1)
@@ -147,6 +198,7 @@ class FeatureStream:
     def reset(self) -> None:
         self._g_prev: np.ndarray | None = None
         self._cmax: np.ndarray | None = None
+        self._peak: np.ndarray | None = None  # (F,) the motor's highest position this closing
         for s in self._base.values():
             s.reset()
 
@@ -156,7 +208,12 @@ class FeatureStream:
         base = {n: s.step(g, c) for n, s in self._base.items()}
         dg = np.zeros_like(g) if self._g_prev is None else g - self._g_prev
         self._g_prev = g.copy()
-        self._cmax = c.copy() if self._cmax is None else np.maximum(self._cmax, c)
+        if self._cmax is None or self._peak is None:
+            self._peak, self._cmax = g.copy(), c.copy()
+        else:  # contact_max, one sample
+            start = g < self._peak - CMAX_RETREAT_COUNTS
+            self._peak = np.where(start, g, np.maximum(self._peak, g))
+            self._cmax = np.where(start[:, None], c, np.maximum(self._cmax, c))
         parts = []
         for f in self.config.features:
             if f == "g":

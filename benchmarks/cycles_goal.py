@@ -5,7 +5,7 @@ objects, hand and noise streams; ``docs/simulator.md``), so one grasp split is t
 both. For each network pair (trained on closing, trained on cycles) this prints and writes:
 
 * its per-phase MAE on the cycles test grasps over its whole-motion MAE on the closing-only test
-  grasps, with a percentile bootstrap interval resampling the same test grasps in both
+  grasps, with a BCa bootstrap interval resampling the same test grasps in both
   (goal: at most 1.2 in every phase);
 * its per-phase MAE minus the analytical model's, paired by grasp (goal: below 0 in every phase,
   conclusively when the interval excludes 0).
@@ -69,9 +69,7 @@ def main() -> None:
     base_s, base_c = _grasp_sums(net_c, closing, test, phases=False)["all"]
     net = _grasp_sums(net_y, cycles, test, phases=True)
     ana = _grasp_sums(fh, cycles, test, phases=True)
-    w = M.bootstrap_weights(len(test), a.bootstrap, seed=0)  # the same grasps for every number
     base_mae = base_s.sum() / base_c.sum()
-    base_boot = (w @ base_s) / (w @ base_c)
     out: dict = {
         "closing_only_mae_rad": float(base_mae),
         "test_grasps": test,
@@ -79,38 +77,40 @@ def main() -> None:
         "runs": {"closing": a.closing_run, "cycles": a.cycles_run},
         "datasets": {"closing": a.closing, "cycles": a.cycles},
         "bootstrap": a.bootstrap,
-        "versions": versions(("gripstate", "numpy", "torch")),
+        "interval": "BCa, paired over whole test grasps (scipy.stats.bootstrap)",
+        "versions": versions(("gripstate", "numpy", "scipy", "torch")),
     }
     deg = 180 / math.pi
     print(f"closing-only MAE of the network trained on closing: {base_mae * deg:.2f} deg")
     print(
         f"{'phase':10s} {'net':>7s} {'ratio [95%]':>22s} {'analytical':>10s} {'net-ana [95%]':>26s}"
     )
+    n = a.bootstrap
     for p in PHASES:
         s, c = net[p]
         sa, ca = ana[p]
         mae, mae_a = s.sum() / c.sum(), sa.sum() / ca.sum()
-        with np.errstate(invalid="ignore", divide="ignore"):
-            boot = (w @ s) / (w @ c)
-            boot_a = (w @ sa) / (w @ ca)
-        ratio = np.nanquantile(boot / base_boot, [0.025, 0.975])
-        diff = np.nanquantile(boot - boot_a, [0.025, 0.975])
+        ci = M.bootstrap_mean_ci(s, c, n_resamples=n)
+        ratio = M.paired_bootstrap_ratio(s, c, base_s, base_c, n_resamples=n)
+        diff = M.paired_bootstrap_difference(s, c, sa, ca, n_resamples=n)
+        lo_r, hi_r = ratio["ci"]
+        lo_d, hi_d = diff["ci"]
         out["phases"][p] = {
             "mae_rad": float(mae),
-            "ci_rad": [float(x) for x in np.nanquantile(boot, [0.025, 0.975])],
+            "ci_rad": [float(ci[0]), float(ci[1])],
             "ratio_to_closing_only": float(mae / base_mae),
-            "ratio_ci": [float(x) for x in ratio],
+            "ratio_ci": [lo_r, hi_r],
             "goal_ratio_met": bool(mae / base_mae <= 1.2),
             "analytical_mae_rad": float(mae_a),
             "minus_analytical_rad": float(mae - mae_a),
-            "minus_analytical_ci": [float(x) for x in diff],
+            "minus_analytical_ci": [lo_d, hi_d],
             "goal_beats_analytical": bool(mae < mae_a),
-            "beats_analytical_conclusively": bool(diff[1] < 0),
+            "beats_analytical_conclusively": bool(hi_d < 0),
         }
         print(
-            f"{p:10s} {mae * deg:7.2f} {mae / base_mae:7.2f} [{ratio[0]:5.2f}, {ratio[1]:5.2f}] "
-            f"{mae_a * deg:10.2f} {(mae - mae_a) * deg:8.2f} [{diff[0] * deg:6.2f}, "
-            f"{diff[1] * deg:6.2f}]"
+            f"{p:10s} {mae * deg:7.2f} {mae / base_mae:7.2f} [{lo_r:5.2f}, {hi_r:5.2f}] "
+            f"{mae_a * deg:10.2f} {(mae - mae_a) * deg:8.2f} [{lo_d * deg:6.2f}, "
+            f"{hi_d * deg:6.2f}]"
         )
     if a.out:
         Path(a.out).write_text(json.dumps(out, indent=1) + "\n")

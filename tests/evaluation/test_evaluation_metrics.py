@@ -114,6 +114,23 @@ def test_paired_difference_of_constant_offset_is_exact():
     assert d["mean_a"] - d["mean_b"] == pytest.approx(0.1)
 
 
+def test_paired_ratio_of_a_constant_factor_is_exact_and_a_noisy_one_is_bracketed():
+    rng = np.random.default_rng(1)
+    base = rng.random((10, 20, 3, 3))
+    sa, ca = M.grasp_sums(base * 1.3)
+    sb, cb = M.grasp_sums(base)
+    r = M.paired_bootstrap_ratio(sa.sum(1), ca.sum(1), sb.sum(1), cb.sum(1), 300, 0.95, 0)
+    assert r["ratio"] == pytest.approx(1.3)
+    assert r["ci"][0] == pytest.approx(1.3) and r["ci"][1] == pytest.approx(1.3)
+    noisy = base * rng.uniform(1.0, 1.6, (10, 1, 1, 1))  # a factor that varies by grasp
+    sa, ca = M.grasp_sums(noisy)
+    r = M.paired_bootstrap_ratio(sa.sum(1), ca.sum(1), sb.sum(1), cb.sum(1), 300, 0.95, 0)
+    assert r["ci"][0] < r["ratio"] < r["ci"][1]
+    assert 1.0 < r["ci"][0] and r["ci"][1] < 1.6
+    with pytest.raises(ValueError, match="equal shape"):
+        M.paired_bootstrap_ratio(sa.sum(1), ca.sum(1), sb.sum(1)[:5], cb.sum(1)[:5])
+
+
 def test_binned_errors_and_closing_trend():
     g = np.tile(np.linspace(6, 240, 50)[None, :, None], (2, 1, 3))  # (N, T, F)
     err = np.repeat((g / 1000.0)[..., None], 3, axis=3)  # error grows with g

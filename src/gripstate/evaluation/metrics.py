@@ -31,6 +31,7 @@ __all__ = [
     "cluster_sums",
     "bootstrap_mean_ci",
     "paired_bootstrap_difference",
+    "paired_bootstrap_ratio",
     "describe_values",
     "joint_summary",
     "binned_errors",
@@ -256,6 +257,42 @@ def paired_bootstrap_difference(
         "difference": _py(a - b),
         "ci": [_py(lo), _py(hi)],
     }
+
+
+def _ratio_ratio(
+    sa: np.ndarray, na: np.ndarray, sb: np.ndarray, nb: np.ndarray, axis: int = -1
+) -> np.ndarray:
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return _ratio(sa, na, axis) / _ratio(sb, nb, axis)
+
+
+def paired_bootstrap_ratio(
+    sums_a: np.ndarray,
+    counts_a: np.ndarray,
+    sums_b: np.ndarray,
+    counts_b: np.ndarray,
+    n_resamples: int = 1000,
+    confidence: float = 0.95,
+    seed: int = 0,
+    clusters: Sequence[Any] | None = None,
+) -> dict[str, Any]:
+    """Mean of A over mean of B, with a paired BCa bootstrap interval over clusters (e.g. one
+    estimator's error in one phase over its error on the same grasps of another dataset).
+
+    Args and clusters as :func:`paired_bootstrap_difference`.
+    Returns:
+        ``{"ratio": a / b, "ci": [lo, hi], "mean_a": a, "mean_b": b}``.
+    """
+    sa, ca, sb, cb = (np.asarray(x, np.float64) for x in (sums_a, counts_a, sums_b, counts_b))
+    if not sa.shape == ca.shape == sb.shape == cb.shape:
+        raise ValueError("paired bootstrap needs sums and counts of equal shape for A and B")
+    a, b = _ratio(sa, ca, 0), _ratio(sb, cb, 0)
+    csa, cca = cluster_sums(sa, ca, clusters)
+    csb, ccb = cluster_sums(sb, cb, clusters)
+    lo, hi = _bca((csa, cca, csb, ccb), _ratio_ratio, n_resamples, confidence, seed)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = a / b
+    return {"mean_a": _py(a), "mean_b": _py(b), "ratio": _py(r), "ci": [_py(lo), _py(hi)]}
 
 
 def _py(x: Any) -> Any:

@@ -739,6 +739,108 @@ def cycles_opening_rule(res: dict[str, dict[str, Any]]) -> str:
     )
 
 
+def _triple(v: list[float], unit: str = "°") -> str:
+    return " / ".join(f"{x:.2f}" for x in v) + unit
+
+
+def sim_free_closing(res: dict[str, Any]) -> str:
+    """benchmarks/sim_characterise.py's JSON: free closing against the F&H reference, max and
+    mean error per joint, nominal fingers (one row when all three agree) and the dataset's."""
+    fc, seed = res["free_closing"], res["meta"]["seed"]
+    lines = ["| finger | max error th1 / th2 / th3 | mean error |", "|---|---|---|"]
+
+    def row(label: str, f: dict[str, Any]) -> str:
+        return f"| {label} | {_triple(f['max_error_deg'])} | {_triple(f['mean_error_deg'])} |"
+
+    nominal = fc["nominal"]
+    cells = {(_triple(f["max_error_deg"]), _triple(f["mean_error_deg"])) for f in nominal}
+    if len(cells) == 1:
+        lines.append(row("nominal (all three)", nominal[0]))
+    else:
+        lines += [row(f"nominal, {f['finger']}", f) for f in nominal]
+    lines += [row(f"dataset seed {seed}, {f['finger']}", f) for f in fc["dataset"]]
+    return "\n" + "\n".join(lines) + "\n"
+
+
+def sim_free_pose(res: dict[str, Any]) -> str:
+    """benchmarks/sim_characterise.py's JSON: the nominal finger's final free pose."""
+    f = res["free_closing"]["nominal"][0]
+    return "(" + ", ".join(f"{x:.1f}" for x in f["final_deg"]) + f")° at g = {f['final_g']:.0f}"
+
+
+def sim_dataset(res: dict[str, Any]) -> str:
+    """benchmarks/sim_characterise.py's JSON: the default dataset with free and fixed objects
+    (grasps that move their object, the analytical and open-loop errors, finger differences)."""
+    d, m = res["datasets"], res["meta"]
+    cols = [k for k in ("free", "fixed") if k in d]
+
+    def moved(x: dict[str, Any]) -> str:
+        text = f"{x['objects_moved']} / {x['grasps']}"
+        if x["objects_moved"]:
+            text += (
+                f" (median {x['object_moved_mm_median']:.0f} mm, "
+                f"{x['object_turned_deg_median']:.0f}°)"
+            )
+        return text
+
+    def ana(x: dict[str, Any]) -> str:
+        w = x["estimators"]["analytical"]["whole_motion"]
+        return (
+            " / ".join(f"{w[f'joint_{j}']:.3f}" for j in (1, 2, 3)) + f" / **{w['overall']:.3f}**"
+        )
+
+    rows = [
+        ("grasps that move the object (> 3 mm or > 3°)", moved),
+        ("analytical (F&H, threshold 0.7), whole closing, th1 / th2 / th3 / overall, rad", ana),
+        (
+            "analytical, end state, overall",
+            lambda x: f"{x['estimators']['analytical']['end_state']['overall']:.3f}",
+        ),
+        (
+            "open loop (g alone), whole closing overall",
+            lambda x: f"{x['estimators']['openloop']['whole_motion']['overall']:.3f}",
+        ),
+        (
+            "mean abs difference B vs C (side by side), A vs B",
+            lambda x: (
+                f"{x['finger_difference_deg']['B_vs_C']:.1f}°, "
+                f"{x['finger_difference_deg']['A_vs_B']:.1f}°"
+            ),
+        ),
+    ]
+    lines = [
+        "| | " + " | ".join(f"{k} objects" for k in cols) + " |",
+        "|---|" + "---|" * len(cols),
+    ]
+    lines += [f"| {label} | " + " | ".join(fn(d[k]) for k in cols) + " |" for label, fn in rows]
+    src = m.get("datasets", {})
+    if set(src.values()) == {"simulated in this run"}:
+        sources = "both datasets simulated in the run"
+    else:
+        sources = "; ".join(f"{k} objects {v}" for k, v in src.items())
+    grasps = "/".join(sorted({str(d[k]["grasps"]) for k in cols}))
+    lines += [
+        "",
+        f"(`{m['command']}`: seed {m['seed']}, {grasps} grasps each, MuJoCo "
+        f"{m['versions'].get('mujoco', '?')}, {sources}; errors pooled over every observed "
+        "sample of all grasps)",
+    ]
+    return "\n" + "\n".join(lines) + "\n"
+
+
+def sim_free_vs_fixed(res: dict[str, Any]) -> str:
+    """How much worse the analytical model is with free objects than with fixed ones."""
+    d = res["datasets"]
+    e = {k: d[k]["estimators"]["analytical"]["whole_motion"]["overall"] for k in ("free", "fixed")}
+    rel = e["free"] / e["fixed"] - 1
+    return f"{100 * abs(rel):.0f} % {'worse' if rel > 0 else 'better'}"
+
+
+def sim_occluded(res: dict[str, Any]) -> str:
+    """The share of the free-object dataset's ground truth lost to occlusion."""
+    return f"{100 * res['datasets']['free']['ground_truth_missing_fraction']:.1f} %"
+
+
 PRETRAINED = "src/gripstate/models/pretrained"
 
 
@@ -791,6 +893,11 @@ RENDERERS: dict[str, tuple[str, Callable[[dict[str, Any]], str]]] = {
     "bench.sim.detail": ("bench_sim", sim_detail),
     "bench.corpus.detail": ("benchmarks/results/corpus", corpus_detail),
     "pretrained.shipped": (f"{PRETRAINED}/corpus", pretrained_shipped),
+    "sim.free_closing": ("sim_characterisation", sim_free_closing),
+    "sim.free_pose": ("sim_characterisation", sim_free_pose),
+    "sim.dataset": ("sim_characterisation", sim_dataset),
+    "sim.free_vs_fixed": ("sim_characterisation", sim_free_vs_fixed),
+    "sim.occluded": ("sim_characterisation", sim_occluded),
     "cycles.summary": ("docs/results/cycles/", cycles_summary),
     "cycles.dataset": ("docs/results/cycles/", cycles_dataset),
     "cycles.opening_rule": ("docs/results/cycles/", cycles_opening_rule),

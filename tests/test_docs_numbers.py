@@ -115,3 +115,109 @@ def test_training_table_judges_its_goal_and_folder_sources_load():
     assert "goal_grasp_split" in tool.load_results()["docs/results/cycles/"]
     with pytest.raises(KeyError, match="needs docs/results/cycles/"):
         tool.render_text("<!-- metrics:cycles.summary --><!-- /metrics -->", {})
+
+
+def _sim_res():
+    def closing(max_a, mean_a):
+        return {
+            "finger": "A",
+            "max_error_deg": max_a,
+            "mean_error_deg": mean_a,
+            "final_deg": [70.31, 89.46, -55.08],
+            "final_g": 240.0,
+        }
+
+    def world(moved, ana, end, ol, bc, ab, missing):
+        return {
+            "grasps": 60,
+            "objects_moved": moved,
+            "object_moved_mm_median": 25.4,
+            "object_turned_deg_median": 11.4,
+            "ground_truth_missing_fraction": missing,
+            "estimators": {
+                "analytical": {
+                    "whole_motion": {
+                        "joint_1": 0.1,
+                        "joint_2": 0.2,
+                        "joint_3": 0.3,
+                        "overall": ana,
+                    },
+                    "end_state": {"overall": end},
+                },
+                "openloop": {"whole_motion": {"overall": ol}},
+            },
+            "finger_difference_deg": {"B_vs_C": bc, "A_vs_B": ab},
+        }
+
+    nominal = [{**closing([0.47, 0.76, 0.3], [0.2, 0.21, 0.09]), "finger": f} for f in "ABC"]
+    return {
+        "meta": {
+            "command": "python benchmarks/sim_characterise.py",
+            "seed": 0,
+            "versions": {"mujoco": "4.0.1"},
+            "datasets": {"free": "simulated in this run", "fixed": "simulated in this run"},
+        },
+        "free_closing": {
+            "nominal": nominal,
+            "dataset": [{**closing([0.9, 2.9, 1.0], [0.4, 1.1, 0.3]), "finger": "B"}],
+        },
+        "datasets": {
+            "free": world(60, 0.236, 0.398, 0.393, 4.56, 12.95, 0.0276),
+            "fixed": world(0, 0.150, 0.229, 0.421, 2.39, 12.23, 0.036),
+        },
+    }
+
+
+def test_simulator_tables_come_from_the_characterisation_file():
+    tool = _tool()
+    res = {"sim_characterisation": _sim_res()}
+    text = (
+        "<!-- metrics:sim.free_closing --><!-- /metrics --> pose "
+        "<!-- metrics:sim.free_pose --><!-- /metrics --> "
+        "<!-- metrics:sim.dataset --><!-- /metrics --> is "
+        "<!-- metrics:sim.free_vs_fixed --><!-- /metrics --> "
+        "<!-- metrics:sim.occluded --><!-- /metrics -->"
+    )
+    good = tool.render_text(text, res)
+    assert "| nominal (all three) | 0.47 / 0.76 / 0.30° | 0.20 / 0.21 / 0.09° |" in good
+    assert "| dataset seed 0, B | 0.90 / 2.90 / 1.00° | 0.40 / 1.10 / 0.30° |" in good
+    assert "(70.3, 89.5, -55.1)° at g = 240" in good
+    assert "| 60 / 60 (median 25 mm, 11°) | 0 / 60 |" in good
+    assert "| 0.100 / 0.200 / 0.300 / **0.236** | 0.100 / 0.200 / 0.300 / **0.150** |" in good
+    assert "| analytical, end state, overall | 0.398 | 0.229 |" in good
+    assert "| 4.6°, 12.9° | 2.4°, 12.2° |" in good
+    assert "is <!-- metrics:sim.free_vs_fixed -->57 % worse<" in good and "2.8 %" in good
+    assert tool.render_text(good.replace("0.398", "0.403"), res) == good
+    # nominal fingers that differ get a row each
+    res["sim_characterisation"]["free_closing"]["nominal"][2]["max_error_deg"] = [0.5, 0.8, 0.3]
+    table = tool.sim_free_closing(res["sim_characterisation"])
+    assert "| nominal, C | 0.50 / 0.80 / 0.30° |" in table and "all three" not in table
+
+
+def test_committed_free_closing_numbers_are_what_the_simulator_gives_now():
+    """The free-closing table of docs/simulator.md re-simulated (two closings in the air, a
+    fraction of a second): the committed file is not stale against the model."""
+    import sys
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    spec = importlib.util.spec_from_file_location(
+        "sim_characterise", ROOT / "benchmarks/sim_characterise.py"
+    )
+    sc = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(sc)
+    from gripstate.hand import ROBOTIQ_3F
+    from gripstate.sim.experiment import ExperimentConfig, hand_variations
+    from gripstate.sim.mjcf import ModelParams
+
+    tool = _tool()
+    committed = tool.load_results()["sim_characterisation"]
+    config = ExperimentConfig(seed=committed["meta"]["seed"])
+    fresh = {
+        **committed,
+        "free_closing": {
+            "nominal": sc.free_closing(ModelParams(timestep_s=config.timestep_s)),
+            "dataset": sc.free_closing(hand_variations(config, ROBOTIQ_3F)[0]),
+        },
+    }
+    assert tool.sim_free_closing(fresh) == tool.sim_free_closing(committed)
+    assert tool.sim_free_pose(fresh) == tool.sim_free_pose(committed)

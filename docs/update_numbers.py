@@ -841,6 +841,48 @@ def sim_occluded(res: dict[str, Any]) -> str:
     return f"{100 * res['datasets']['free']['ground_truth_missing_fraction']:.1f} %"
 
 
+def groundtruth_synthetic(res: dict[str, Any]) -> str:
+    """``python -m gripstate.groundtruth.synthetic --json``: RMS / max error (deg) of each
+    camera and of both fused, and the share of joints seen, per setting of the study."""
+
+    def seen(*fractions: float) -> str:
+        pct = sorted({round(100 * f) for f in fractions})
+        return f"{pct[0]} %" if len(pct) == 1 else f"{pct[0]}–{pct[-1]} %"
+
+    lines = [
+        "| setting | cam 1 RMS / max | cam 2 RMS / max | fused RMS / max | "
+        "joints seen (1 cam / fused) |",
+        "|---|---|---|---|---|",
+    ]
+    for s in res["studies"]:
+        kw = {**res["defaults"], **s["settings"]}
+        setting = (
+            f"{1000 * kw['tag_size_m']:.0f} mm tags, {100 * kw['distance_m']:.0f} cm, noise "
+            f"{kw['noise_std']:g}"
+        )
+        cells = [
+            f"{s[f'{v}_rms_deg']:#.2g} / {s[f'{v}_max_deg']:.2f}" for v in ("cam1", "cam2", "fused")
+        ]
+        missed = (
+            f" ({s['tags_not_calibrated']:.0f} tags not calibrated)"
+            if s["tags_not_calibrated"]
+            else ""
+        )
+        lines.append(
+            f"| {setting}{missed} | "
+            + " | ".join(cells)
+            + f" | {seen(s['cam1_observed'], s['cam2_observed'])} / "
+            f"{seen(s['fused_observed'])} |"
+        )
+    n = {s["settings"].get("n_poses", res["defaults"]["n_poses"]) for s in res["studies"]}
+    lines += [
+        "",
+        f"(`{res['command']}`: {'/'.join(map(str, sorted(n)))} poses per setting, seed "
+        f"{res['defaults']['seed']}, OpenCV {res['versions'].get('opencv-python-headless', '?')})",
+    ]
+    return "\n" + "\n".join(lines) + "\n"
+
+
 PRETRAINED = "src/gripstate/models/pretrained"
 
 
@@ -898,6 +940,7 @@ RENDERERS: dict[str, tuple[str, Callable[[dict[str, Any]], str]]] = {
     "sim.dataset": ("sim_characterisation", sim_dataset),
     "sim.free_vs_fixed": ("sim_characterisation", sim_free_vs_fixed),
     "sim.occluded": ("sim_characterisation", sim_occluded),
+    "groundtruth.synthetic": ("groundtruth_synthetic", groundtruth_synthetic),
     "cycles.summary": ("docs/results/cycles/", cycles_summary),
     "cycles.dataset": ("docs/results/cycles/", cycles_dataset),
     "cycles.opening_rule": ("docs/results/cycles/", cycles_opening_rule),

@@ -221,3 +221,46 @@ def test_committed_free_closing_numbers_are_what_the_simulator_gives_now():
     }
     assert tool.sim_free_closing(fresh) == tool.sim_free_closing(committed)
     assert tool.sim_free_pose(fresh) == tool.sim_free_pose(committed)
+
+
+def test_groundtruth_study_table_rounds_once_and_names_its_settings():
+    tool = _tool()
+    row = {
+        "cam1_rms_deg": 0.0590,
+        "cam1_max_deg": 0.33541,
+        "cam1_observed": 0.9861,
+        "cam2_rms_deg": 0.19823,
+        "cam2_max_deg": 0.52496,
+        "cam2_observed": 0.9806,
+        "fused_rms_deg": 0.0341,
+        "fused_max_deg": 0.1175,
+        "fused_observed": 1.0,
+        "tags_not_calibrated": 0.0,
+    }
+    res = {
+        "command": "python -m gripstate.groundtruth.synthetic --json x.json",
+        "defaults": {
+            "n_poses": 40,
+            "seed": 0,
+            "tag_size_m": 0.016,
+            "noise_std": 2.0,
+            "distance_m": 0.5,
+        },
+        "versions": {"opencv-python-headless": "5.1.0.95"},
+        "studies": [
+            {"settings": {}, **row},
+            {
+                "settings": {"distance_m": 1.0},
+                **row,
+                "tags_not_calibrated": 2.0,
+                "cam2_observed": 0.9861,
+            },
+        ],
+    }
+    text = tool.groundtruth_synthetic(res)
+    assert "| 16 mm tags, 50 cm, noise 2 | 0.059 / 0.34 | 0.20 / 0.52 | 0.034 / 0.12 | " in text
+    assert "| 98–99 % / 100 % |" in text and "| 99 % / 100 % |" in text
+    assert "16 mm tags, 100 cm, noise 2 (2 tags not calibrated) |" in text
+    marked = "<!-- metrics:groundtruth.synthetic --><!-- /metrics -->"
+    good = tool.render_text(marked, {"groundtruth_synthetic": res})
+    assert tool.render_text(good.replace("0.059", "0.06"), {"groundtruth_synthetic": res}) == good

@@ -8,7 +8,8 @@ noise follow. The world frame is the palm frame of the rig: the fingers move in 
 plane, every joint axis and every tag normal is world +z.
 
 ``python -m gripstate.groundtruth.synthetic`` prints the accuracy study quoted in
-``docs/groundtruth.md``.
+``docs/groundtruth.md``; ``--json docs/results/groundtruth_synthetic.json`` writes the file its
+table is generated from (``docs/update_numbers.py``).
 """
 
 from __future__ import annotations
@@ -297,17 +298,56 @@ def accuracy_study(
     return out
 
 
-if __name__ == "__main__":  # pragma: no cover - manual study
-    import json
-    import time
+# the settings of the study in docs/groundtruth.md: the default rig, then one change each
+STUDY_SETTINGS: tuple[dict[str, float], ...] = (
+    {},
+    {"tag_size_m": 0.010},
+    {"noise_std": 6.0},
+    {"distance_m": 0.8},
+)
 
-    for kw in (
-        {},
-        {"tag_size_m": 0.010},
-        {"noise_std": 6.0},
-        {"distance_m": 0.8},
-    ):
+
+def main(argv: list[str] | None = None) -> None:  # pragma: no cover - manual study
+    """Print the accuracy study as JSON lines; ``--json PATH`` also writes it to one file
+    (with the command and versions) that ``docs/update_numbers.py`` renders the docs table of
+    (``docs/results/groundtruth_synthetic.json``)."""
+    import argparse
+    import json
+    import shlex
+    import sys
+    import time
+    from pathlib import Path
+
+    from gripstate.provenance import versions
+
+    ap = argparse.ArgumentParser(
+        prog="python -m gripstate.groundtruth.synthetic", description="the accuracy study"
+    )
+    ap.add_argument("--json", type=Path, default=None, help="write the study to this file")
+    args = ap.parse_args(argv)
+    studies = []
+    for kw in STUDY_SETTINGS:
         t0 = time.perf_counter()
         res = accuracy_study(**kw)  # type: ignore[arg-type]
-        res = {k: round(v, 4) for k, v in res.items()}
-        print(json.dumps({"settings": kw, **res, "seconds": round(time.perf_counter() - t0, 1)}))
+        row = {"settings": kw, **res, "seconds": round(time.perf_counter() - t0, 1)}
+        print(json.dumps({**row, **{k: round(v, 4) for k, v in res.items()}}), flush=True)
+        studies.append(row)  # unrounded: the docs round once
+    if args.json is not None:
+        import inspect
+
+        sig = inspect.signature(accuracy_study).parameters
+        doc = {
+            "command": shlex.join(
+                ["python", "-m", "gripstate.groundtruth.synthetic", *(argv or sys.argv[1:])]
+            ),
+            "defaults": {k: v.default for k, v in sig.items()},
+            "versions": versions(("gripstate", "numpy", "opencv-python-headless")),
+            "studies": studies,
+        }
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
+        print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":  # pragma: no cover - manual study
+    main()

@@ -9,6 +9,13 @@ differs from what the files give.
     python docs/update_numbers.py --check                  # exit 1 where text and files disagree
     python docs/update_numbers.py --add crossval out/cv/report/metrics.json \\
         --command "gripstate reproduce --folds 5 --out out/cv"   # summarise a run into results/
+
+A renderer's source may also be a file or folder elsewhere (``benchmarks/results/``): tables
+that a benchmark script prints with ``--table`` are rendered by that script's own ``table``
+function from the loaded files (``script_table``). Generated text that another tool writes into
+a file without markers (docs/networks.md's few-shot and calibration tables) is listed in
+``EMBEDDED``: ``--check`` and the test fail when it does not stand in the file as generated;
+this tool does not rewrite it.
 """
 
 from __future__ import annotations
@@ -16,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import re
 import sys
 from collections.abc import Callable
@@ -883,6 +891,111 @@ def groundtruth_synthetic(res: dict[str, Any]) -> str:
     return "\n" + "\n".join(lines) + "\n"
 
 
+def _n(x: float) -> str:
+    """A force or an angle as the docs write it: whole above 10, one decimal below."""
+    return f"{x:.0f}" if abs(x) >= 10 else f"{x:.1f}"
+
+
+def _taxel_corners(res: dict[str, Any]) -> dict[tuple[float, float], float]:
+    """randomize_extremes.json's velostat curves: (exponent, R_ref) -> force of a 0.7 reading."""
+    out = {}
+    for key, v in res["taxel_forces"].items():
+        words = key.split()
+        if len(words) == 2 and words[0].startswith("n=") and words[1].startswith("R_ref="):
+            out[(float(words[0][2:]), float(words[1][6:]))] = v["f_0.7_n"]
+    return out
+
+
+def randomize_exponent(res: dict[str, Any]) -> str:
+    """benchmarks/randomize_extremes.py's JSON: the force of a 0.7 reading at the ends of the
+    exponent range and at the default (the middle value of each range) R_ref."""
+    f = _taxel_corners(res)
+    ns = sorted({n for n, _ in f})
+    r = sorted({r for _, r in f})[len({r for _, r in f}) // 2]
+    mid = ns[len(ns) // 2]
+    return (
+        f"with n = {ns[0]:g} a 0.7 reading needs {_n(f[(ns[0], r)])} N instead of "
+        f"{_n(f[(mid, r)])} N, with n = {ns[-1]:g} {_n(f[(ns[-1], r)])} N"
+    )
+
+
+def randomize_corners(res: dict[str, Any]) -> str:
+    """The smallest and largest force of a 0.7 reading over the exponent and R_ref corners."""
+    f = _taxel_corners(res).values()
+    return f"from {_n(min(f))} N to {_n(max(f))} N"
+
+
+def randomize_distal(res: dict[str, Any]) -> str:
+    """Largest th3 error of free closing against the F&H curve per distal coupling law."""
+    fc = res["free_closing"]
+    parts = [
+        f"{fc[k]['max_error_deg'][2]:.0f}° ({k.removeprefix('scaled ').replace('=', ' = ')})"
+        for k in sorted((k for k in fc if k.startswith("scaled k=")), key=lambda k: -float(k[9:]))
+    ]
+    return "up to " + ", ".join(parts) + f" and {fc['free']['max_error_deg'][2]:.0f}° (free)"
+
+
+def randomize_c3(res: dict[str, Any]) -> str:
+    """The final free-closing pose at the largest drive coefficient c3."""
+    fc = res["free_closing"]
+    key = max((k for k in fc if k.startswith("c3=")), key=lambda k: float(k[3:]))
+    th = fc[key]["final_deg"]
+    return f"{key.replace('=', ' = ')}: free closing ends at th2 {th[1]:.0f}°, th3 {th[2]:.0f}°"
+
+
+# ---- tables that benchmark scripts print with --table, rendered by those scripts' own code --
+
+BENCHMARKS = ROOT / "benchmarks"
+_MODULES: dict[str, Any] = {}
+
+
+def _script(name: str) -> Any:
+    """``benchmarks/NAME.py`` as a module (``benchmarks/`` on the path, for its ``_meta``)."""
+    if name not in _MODULES:
+        import importlib.util
+
+        if str(BENCHMARKS) not in sys.path:  # last: its script names shadow nothing
+            sys.path.append(str(BENCHMARKS))
+        spec = importlib.util.spec_from_file_location(f"_bench_{name}", BENCHMARKS / f"{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        environ = dict(os.environ)  # a script may set its own (bench_label_mujoco: MUJOCO_GL)
+        try:
+            spec.loader.exec_module(module)
+        finally:
+            os.environ.clear()
+            os.environ.update(environ)
+        _MODULES[name] = module
+    return _MODULES[name]
+
+
+class _Loaded:
+    """A loaded results file standing in for its path: the scripts' ``table(path)`` read their
+    files with ``path.read_text()``, so the renderer stays a function of the loaded results."""
+
+    def __init__(self, doc: dict[str, Any]) -> None:
+        self.doc = doc
+
+    def read_text(self, *args: Any, **kwargs: Any) -> str:
+        return json.dumps(self.doc)
+
+
+def script_table(script: str, *stems: str) -> Callable[[dict[str, Any]], str]:
+    """A renderer: ``python benchmarks/SCRIPT.py --table benchmarks/results/STEM.json ...``'s
+    output, from the loaded folder ``benchmarks/results/`` (one file: the script's ``table``
+    takes a path; several: a list)."""
+
+    def render(folder: dict[str, Any]) -> str:
+        missing = [s for s in stems if s not in folder]
+        if missing:
+            raise KeyError(f"needs {', '.join(f'benchmarks/results/{s}.json' for s in missing)}")
+        files = [_Loaded(folder[s]) for s in stems]
+        text = _script(script).table(files if len(files) > 1 else files[0])
+        return "\n" + text.strip("\n") + "\n"
+
+    render.__doc__ = f"benchmarks/{script}.py --table of {', '.join(stems)}"
+    return render
+
+
 PRETRAINED = "src/gripstate/models/pretrained"
 
 
@@ -941,6 +1054,21 @@ RENDERERS: dict[str, tuple[str, Callable[[dict[str, Any]], str]]] = {
     "sim.free_vs_fixed": ("sim_characterisation", sim_free_vs_fixed),
     "sim.occluded": ("sim_characterisation", sim_occluded),
     "groundtruth.synthetic": ("groundtruth_synthetic", groundtruth_synthetic),
+    "randomize.exponent": ("benchmarks/results/randomize_extremes", randomize_exponent),
+    "randomize.corners": ("benchmarks/results/randomize_extremes", randomize_corners),
+    "randomize.distal": ("benchmarks/results/randomize_extremes", randomize_distal),
+    "randomize.c3": ("benchmarks/results/randomize_extremes", randomize_c3),
+    # the --table output of benchmark scripts, from their files in benchmarks/results/
+    "bench.label_mujoco.table": (
+        "benchmarks/results/",
+        script_table("bench_label_mujoco", "label_mujoco_sharp", "label_mujoco_blur10ms"),
+    ),
+    "twin.live_vs_offline": (
+        "benchmarks/results/",
+        script_table("twin_live_vs_offline", "twin_live_vs_offline"),
+    ),
+    "fewshot.table": ("benchmarks/results/", script_table("fewshot", "fewshot")),
+    "uncertainty.table": ("benchmarks/results/", script_table("uncertainty", "uncertainty")),
     "cycles.summary": ("docs/results/cycles/", cycles_summary),
     "cycles.dataset": ("docs/results/cycles/", cycles_dataset),
     "cycles.opening_rule": ("docs/results/cycles/", cycles_opening_rule),
@@ -993,10 +1121,34 @@ def render_text(text: str, results: dict[str, dict[str, Any]], where: str = "") 
     return MARKER.sub(sub, text)
 
 
-def mismatches(root: Path = ROOT) -> list[str]:
-    """Marked regions whose text differs from what the results files give."""
-    results = load_results()
+# Generated text in files that carry no markers for it, because another tool writes it there
+# (docs/networks.md's few-shot block: benchmarks/fewshot.py --table ... --docs; its calibration
+# tables: benchmarks/uncertainty.py --table): checked, never rewritten here. The renderer's text
+# must stand in the file as it is.
+EMBEDDED: dict[str, tuple[str, ...]] = {
+    "docs/networks.md": ("fewshot.table", "uncertainty.table"),
+}
+
+
+def embedded_mismatches(results: dict[str, dict[str, Any]], root: Path = ROOT) -> list[str]:
+    """``EMBEDDED`` texts not found verbatim in their file."""
     bad = []
+    for rel, names in EMBEDDED.items():
+        text = (root / rel).read_text(encoding="utf-8")
+        for name in names:
+            source, fn = RENDERERS[name]
+            if source not in results:
+                raise KeyError(f"{rel}: {name!r} needs {source}")
+            if fn(results[source]).strip("\n") not in text:
+                bad.append(f"{rel}: {name} (regenerate: {fn.__doc__})")
+    return bad
+
+
+def mismatches(root: Path = ROOT) -> list[str]:
+    """Marked regions whose text differs from what the results files give, and embedded
+    generated texts (``EMBEDDED``) that are not in their file as generated."""
+    results = load_results()
+    bad = embedded_mismatches(results, root)
     for rel in FILES:
         path = root / rel
         text = path.read_text(encoding="utf-8")
@@ -1023,9 +1175,12 @@ def main() -> int:
     if a.check:
         bad = mismatches()
         for b in bad:
-            print(f"out of date: {b} (run python docs/update_numbers.py)")
+            fix = "" if "(regenerate:" in b else " (run python docs/update_numbers.py)"
+            print(f"out of date: {b}{fix}")
         return 1 if bad else 0
     results = load_results()
+    for b in embedded_mismatches(results):
+        print(f"out of date, not rewritten here: {b}")
     for rel in FILES:
         path = ROOT / rel
         text = path.read_text(encoding="utf-8")

@@ -199,7 +199,8 @@ def test_committed_free_closing_numbers_are_what_the_simulator_gives_now():
     fraction of a second): the committed file is not stale against the model."""
     import sys
 
-    sys.path.insert(0, str(ROOT / "benchmarks"))
+    if str(ROOT / "benchmarks") not in sys.path:  # for its _meta; last: shadows nothing
+        sys.path.append(str(ROOT / "benchmarks"))
     spec = importlib.util.spec_from_file_location(
         "sim_characterise", ROOT / "benchmarks/sim_characterise.py"
     )
@@ -264,3 +265,60 @@ def test_groundtruth_study_table_rounds_once_and_names_its_settings():
     marked = "<!-- metrics:groundtruth.synthetic --><!-- /metrics -->"
     good = tool.render_text(marked, {"groundtruth_synthetic": res})
     assert tool.render_text(good.replace("0.059", "0.06"), {"groundtruth_synthetic": res}) == good
+
+
+def test_script_tables_are_the_scripts_own_output_of_the_loaded_files():
+    """The --table output of benchmarks/*.py, rendered from the loaded results (not re-read
+    from disk): a changed file changes the docs, a hand edit of the docs is overwritten."""
+    import copy
+
+    tool = _tool()
+    folder = copy.deepcopy(tool.load_results()["benchmarks/results/"])
+    res = {"benchmarks/results/": folder}
+    text = "<!-- metrics:twin.live_vs_offline --><!-- /metrics -->"
+    good = tool.render_text(text, res)
+    first = folder["twin_live_vs_offline"]["results"][0]
+    cell = f"| {first['live_error_rad']:.4f} |"
+    assert cell in good and good.count("\n| ") >= 3
+    assert tool.render_text(good.replace(cell, "| 0.1000 |"), res) == good
+    first["live_error_rad"] = 0.1234
+    assert "| 0.1234 |" in tool.render_text(text, res)
+    label = tool.render_text("<!-- metrics:bench.label_mujoco.table --><!-- /metrics -->", res)
+    assert "| sharp | " in label and "| 10 ms | " in label and "Clock offset (sharp)" in label
+    del folder["fewshot"]
+    with pytest.raises(KeyError, match="needs benchmarks/results/fewshot.json"):
+        tool.render_text("<!-- metrics:fewshot.table --><!-- /metrics -->", res)
+
+
+def test_tables_other_tools_write_are_checked_where_they_stand(tmp_path):
+    """docs/networks.md's few-shot and calibration tables carry no metrics markers (their
+    scripts write them); a number edited there is still caught."""
+    tool = _tool()
+    results = tool.load_results()
+    assert tool.embedded_mismatches(results) == []
+    (tmp_path / "docs").mkdir()
+    text = (ROOT / "docs/networks.md").read_text(encoding="utf-8")
+    for name in ("fewshot.table", "uncertainty.table"):
+        source, fn = tool.RENDERERS[name]
+        table = fn(results[source]).strip("\n")
+        row = next(line for line in table.splitlines() if line.startswith("| ") and "0." in line)
+        edited = row.replace("0.", "9.", 1)
+        (tmp_path / "docs/networks.md").write_text(text.replace(row, edited), encoding="utf-8")
+        bad = tool.embedded_mismatches(results, tmp_path)
+        assert bad == [f"docs/networks.md: {name} (regenerate: {fn.__doc__})"]
+
+
+def test_randomisation_cells_come_from_randomize_extremes():
+    import copy
+
+    tool = _tool()
+    res = copy.deepcopy(tool.load_results()["benchmarks/results/randomize_extremes"])
+    forces = res["taxel_forces"]
+    forces["n=1.5 R_ref=498000"]["f_0.7_n"] = 31.2
+    forces["n=3.5 R_ref=100000"]["f_0.7_n"] = 1.94
+    assert tool.randomize_exponent(res).startswith("with n = 1.5 a 0.7 reading needs 31 N ")
+    assert tool.randomize_corners(res).startswith("from 1.9 N to ")
+    res["free_closing"]["free"]["max_error_deg"][2] = 47.6
+    assert tool.randomize_distal(res).endswith("and 48° (free)")
+    res["free_closing"]["c3=0.5"]["final_deg"] = [70.0, 60.4, -30.2]
+    assert tool.randomize_c3(res) == "c3 = 0.5: free closing ends at th2 60°, th3 -30°"

@@ -75,6 +75,10 @@ def main() -> None:
         "test_grasps": test,
         "phases": {},
         "runs": {"closing": a.closing_run, "cycles": a.cycles_run},
+        "best_val_mae_rad": {  # the selection metric: each run's validation grasps
+            k: json.loads((Path(r) / "metrics.json").read_text()).get("best_val_mae_rad")
+            for k, r in (("closing", a.closing_run), ("cycles", a.cycles_run))
+        },
         "datasets": {"closing": a.closing, "cycles": a.cycles},
         "bootstrap": a.bootstrap,
         "interval": "BCa, paired over whole test grasps (scipy.stats.bootstrap)",

@@ -1,7 +1,10 @@
 """Markdown tables of issue 12's committed results (docs/results/cycles/*.json), for the docs.
 
 Usage: ``python benchmarks/cycles_tables.py docs/results/cycles`` prints every table the docs
-quote, so each number there can be regenerated from a committed file.
+quote, so each number there can be regenerated from a committed file;
+``python benchmarks/cycles_tables.py --slim METRICS OUT`` writes the slimmed copy of a
+``gripstate evaluate`` metrics.json that this folder keeps (without the per-grasp simulation
+provenance and the by-motor-position bins, which the tables do not use).
 """
 
 from __future__ import annotations
@@ -37,7 +40,13 @@ def goal_table(path: Path, title: str) -> None:
     g = json.loads(path.read_text())
     print(
         f"**{title}** (`{path.name}`): closing-only MAE of the network trained on closing "
-        f"grasps {g['closing_only_mae_rad'] * DEG:.2f} deg on the same test grasps\n"
+        f"grasps {g['closing_only_mae_rad'] * DEG:.2f} deg on the same test grasps"
+        + (
+            f"; best validation MAE of the cycles run {g['best_val_mae_rad']['cycles']:.4f} rad"
+            if g.get("best_val_mae_rad", {}).get("cycles") is not None
+            else ""
+        )
+        + "\n"
     )
     print("| phase | MAE, deg | / closing-only [95 %] | <= 1.2 | minus analytical, deg [95 %] |")
     print("|---|---|---|---|---|")
@@ -53,11 +62,37 @@ def goal_table(path: Path, title: str) -> None:
     print()
 
 
+def slim(src: Path, dst: Path) -> None:
+    """A metrics.json without ``dataset.provenance.grasps`` and every ``by_motor_position``."""
+
+    def drop(x: object) -> object:
+        if isinstance(x, dict):
+            return {k: drop(v) for k, v in x.items() if k != "by_motor_position"}
+        if isinstance(x, list):
+            return [drop(v) for v in x]
+        return x
+
+    m = json.loads(src.read_text())
+    m = drop(m)
+    prov = m.get("dataset", {}).get("provenance", {})
+    if isinstance(prov, dict):
+        prov.pop("grasps", None)
+    dst.write_text(json.dumps(m, indent=1) + "\n")
+
+
 def main() -> None:
+    if len(sys.argv) == 4 and sys.argv[1] == "--slim":
+        slim(Path(sys.argv[2]), Path(sys.argv[3]))
+        return
     d = Path(sys.argv[1] if len(sys.argv) > 1 else "docs/results/cycles")
     for name, title in [
         ("eval_cycles_grasp_split.json", "Cycles, grasp split"),
         ("eval_cycles_object_split.json", "Cycles, object split (unseen objects)"),
+        (
+            "eval_cycles_heldout_stiff.json",
+            "Cycles of the held-out world mechanism_stiff_linkage (networks trained on the "
+            "default world's cycles)",
+        ),
         ("analytical_rule_free_old.json", "Analytical, previous opening rule, all 60 cycles"),
         ("analytical_rule_free_new.json", "Analytical, reverse-order opening rule, all 60 cycles"),
         ("analytical_rule_fixed_old.json", "Analytical, previous rule, fixed objects"),
@@ -66,8 +101,9 @@ def main() -> None:
         if (d / name).exists():
             phase_table(d / name, title)
     for name, title in [
-        ("goal_grasp_split.json", "Goals, grasp split"),
-        ("goal_grasp_split_160_epochs.json", "Goals, grasp split, 160 epochs"),
+        ("goal_grasp_split_300_epochs.json", "Goals, grasp split, the preset's 300 epochs"),
+        ("goal_grasp_split.json", "Goals, grasp split, 80 epochs"),
+        ("goal_grasp_split_old_cmax.json", "Goals, grasp split, 80 epochs, cmax before 4a84fa2"),
         ("goal_object_split.json", "Goals, object split"),
     ]:
         if (d / name).exists():

@@ -694,12 +694,17 @@ def _goal_misses(g: dict[str, Any]) -> list[tuple[str, float]]:
 
 def cycles_summary(res: dict[str, dict[str, Any]]) -> str:
     """docs/results/cycles/: per-phase MAE (deg) of gripstate's network trained on cycles and
-    of the analytical model on the grasp split, the closing-only network's opening error, and
-    the 1.2x goal on both splits."""
-    m, g, o = res["eval_cycles_grasp_split"], res["goal_grasp_split"], res["goal_object_split"]
+    of the analytical model on the grasp split, the closing-only network's opening error, the
+    1.2x goal on both splits, and the held-out world's per-phase errors."""
+    m, o = res["eval_cycles_grasp_split"], res["goal_object_split"]
+    g = res.get("goal_grasp_split_300_epochs", res["goal_grasp_split"])
     phases = m["phases"]["phases"]
-    epochs = m["estimators"]["gripstate"]["description"]["training"]["config"]["train"]["epochs"]
-    closing_only = m["phases"]["estimators"]["gripstate (g-closing)"]["opening"]["mae"] * DEG
+
+    def epochs(metrics: dict[str, Any], name: str = "gripstate") -> int:
+        return metrics["estimators"][name]["description"]["training"]["config"]["train"]["epochs"]
+
+    closing_name = next(n for n in m["phases"]["estimators"] if n.startswith("gripstate ("))
+    closing_only = m["phases"]["estimators"][closing_name]["opening"]["mae"] * DEG
     miss = _goal_misses(g)
     miss_o = _goal_misses(o)
     grasp = (
@@ -707,20 +712,31 @@ def cycles_summary(res: dict[str, dict[str, Any]]) -> str:
         if miss
         else "met in every phase"
     )
+    worst = max(r["ratio_to_closing_only"] for r in g["phases"].values())
     obj = (
         f"missed on unseen objects in {len(miss_o)} of {len(o['phases'])} phases "
-        f"({', '.join(k for k, _ in miss_o)})"
+        f"({', '.join(f'{k} ({r:.2f}x)' for k, r in miss_o)})"
         if miss_o
         else "met on unseen objects in every phase"
     )
-    return (
-        f"with short training runs ({epochs} epochs), gripstate's network trained on cycles has "
+    text = (
+        f"at its preset's {epochs(m)} epochs, gripstate's network trained on cycles has "
         f"{_phase_maes(m, 'gripstate')}° MAE while "
         f"{' / '.join(PHASE_WORDS.get(k, k) for k in phases)}, against the analytical model's "
         f"{_phase_maes(m, 'analytical')}°; the same network trained on closing grasps only errs "
         f"by {closing_only:.2f}° while opening. The goal of at most 1.2x the closing-only error "
-        f"is {grasp} on the grasp split, and {obj}"
+        f"is {grasp} on the grasp split (largest ratio {worst:.2f}x), and {obj}"
     )
+    if "eval_cycles_object_split" in res:
+        text += f" ({epochs(res['eval_cycles_object_split'])} epochs)"
+    held = res.get("eval_cycles_heldout_stiff")
+    if held is not None:
+        text += (
+            "; on the held-out world mechanism_stiff_linkage (never trained on) the network "
+            f"has {_phase_maes(held, 'gripstate')}° and the analytical model "
+            f"{_phase_maes(held, 'analytical')}°"
+        )
+    return text
 
 
 def cycles_dataset(res: dict[str, dict[str, Any]]) -> str:

@@ -322,3 +322,20 @@ def test_randomisation_cells_come_from_randomize_extremes():
     assert tool.randomize_distal(res).endswith("and 48° (free)")
     res["free_closing"]["c3=0.5"]["final_deg"] = [70.0, 60.4, -30.2]
     assert tool.randomize_c3(res) == "c3 = 0.5: free closing ends at th2 60°, th3 -30°"
+
+
+def test_cycles_results_tables_are_what_cycles_tables_prints_from_the_committed_files():
+    import subprocess
+    import sys
+
+    folder = ROOT / "docs/results/cycles"
+    printed = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks/cycles_tables.py"), str(folder)],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+    text = (folder / "README.md").read_text(encoding="utf-8")
+    tables = text.split("## Tables", 1)[1].split("\n## ", 1)[0].strip()
+    assert tables == printed, "regenerate: python benchmarks/cycles_tables.py docs/results/cycles"
+    assert "goal_grasp_split_300_epochs.json" in printed  # the preset's run is among them

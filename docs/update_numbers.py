@@ -419,6 +419,24 @@ def live_table(res: dict[str, Any]) -> str:
     return "\n" + "\n".join(lines) + "\n"
 
 
+def live_modbus_rtt(res: dict[str, Any]) -> str:
+    """benchmarks/bench_modbus_rtt.py's JSON: one status read split into its parts."""
+    m = res["meta"]
+
+    def pp(name: str) -> str:
+        r = res[name]
+        return f"p50 {r['p50_ms']:.2f} / p99 {r['p99_ms']:.2f} ms"
+
+    return (
+        f"`{m['command']}` ({m['requests']} requests, one per {m['period_ms']:g} ms; "
+        f"{_ran(m)}; pymodbus {m['versions'].get('pymodbus', '?')}): a status read "
+        f"`RobotiqGripper.status()` against `serve-sim` in another process {pp('status')}; "
+        f"of that, inside the pymodbus server, from the request's bytes to the start of the "
+        f"response's send {pp('server_handling')} and the send {pp('server_send')}; a plain "
+        f"12-byte asyncio echo between two processes at the same spacing {pp('socket_echo')}"
+    )
+
+
 def _ran(meta: dict[str, Any]) -> str:
     """How loaded the machine was: 1-minute load average before / after, nice value, and the
     share of the machine's CPU that other processes used during the run (where recorded)."""
@@ -1090,6 +1108,7 @@ RENDERERS: dict[str, tuple[str, Callable[[dict[str, Any]], str]]] = {
     "cycles.opening_rule": ("docs/results/cycles/", cycles_opening_rule),
     "bench.stream.summary": ("bench_stream", stream_summary),
     "live.summary": ("live_ticks_gripstate", live_summary),
+    "live.modbus_rtt": ("benchmarks/results/modbus_rtt", live_modbus_rtt),
     "live.analytical": ("live_ticks_analytical", live_table),
     "live.gripstate": ("live_ticks_gripstate", live_table),
     "bench.stream": ("bench_stream", stream_table),

@@ -57,26 +57,12 @@ def make_inputs(n_grasps: int, T: int, seed: int = 0) -> tuple[np.ndarray, np.nd
 def preset_estimator(name: str, g: np.ndarray, c: np.ndarray):
     """The preset network with seeded weights and a normalisation fitted to the inputs."""
     from gripstate.dataset.sequences import SequenceBatch
-    from gripstate.estimators.networks import NetworkEstimator, Normalisation
-    from gripstate.estimators.networks.estimator import input_names, network_arrays
+    from gripstate.estimators.networks import NetworkEstimator
     from gripstate.hand import ROBOTIQ_3F
     from gripstate.training import preset
 
-    cfg = preset(name).network
-    N, T, F = g.shape
-    batch = SequenceBatch(
-        grasps=[f"g{i}" for i in range(N)],
-        objects=["o"] * N,
-        fingers=ROBOTIQ_3F.finger_names,
-        t=np.tile(np.arange(T) * 0.02, (N, 1)),
-        g=g,
-        c=c,
-        q=np.zeros((N, T, F, 3)),  # targets only size the output normalisation
-        lengths=np.full(N, T),
-    )
-    x, y, valid, _ = network_arrays(batch, cfg, ROBOTIQ_3F)
-    norm = Normalisation.fit(x, valid, y, input_names(cfg, ROBOTIQ_3F))
-    est = NetworkEstimator.build(cfg, ROBOTIQ_3F, norm, seed=0)
+    batch = SequenceBatch.from_arrays(g, c, ROBOTIQ_3F.finger_names)
+    est = NetworkEstimator.fitted_to(preset(name).network, ROBOTIQ_3F, batch, seed=0)
     est.name = name
     return est
 

@@ -56,3 +56,17 @@ def test_split_by_object_keeps_test_objects_unseen():
 def test_split_rejects_bad_fractions():
     with pytest.raises(ValueError, match="test_fraction"):
         split_grasps(["a", "b"], test_fraction=1.0)
+
+
+def test_a_batch_from_arrays_has_whole_sequences_at_the_rate_and_refuses_bad_shapes():
+    from gripstate.dataset.sequences import SequenceBatch
+
+    g, c = np.zeros((2, 5, 3)), np.zeros((2, 5, 3, 3))
+    b = SequenceBatch.from_arrays(g, c, ("A", "B", "C"), rate_hz=25.0)
+    assert b.lengths.tolist() == [5, 5] and b.valid.all() and not b.mask.any()
+    np.testing.assert_allclose(b.t[1], np.arange(5) * 0.04)
+    assert b.q.shape == (2, 5, 3, 3) and b.grasps == ["grasp-0", "grasp-1"]
+    with pytest.raises(ValueError, match="c \\(N, T, F, S\\)"):
+        SequenceBatch.from_arrays(g, c[:, :4], ("A", "B", "C"))
+    with pytest.raises(ValueError, match="2 finger names for 3"):
+        SequenceBatch.from_arrays(g, c, ("A", "B"))

@@ -14,9 +14,8 @@ import pytest
 from network_runs import cycle_path
 
 from gripstate.dataset.sequences import SequenceBatch
-from gripstate.estimators.networks import NetworkConfig, NetworkEstimator, Normalisation
+from gripstate.estimators.networks import NetworkConfig, NetworkEstimator
 from gripstate.estimators.networks.compiled import input_index, numba_available, tanh_rational
-from gripstate.estimators.networks.estimator import input_names, network_arrays
 from gripstate.estimators.networks.fast import FastInput
 from gripstate.estimators.networks.features import contact_max
 from gripstate.estimators.networks.uncertainty import Calibration
@@ -72,19 +71,8 @@ def _estimator(
     g = np.clip(6 + np.arange(T)[None, :, None] * rng.uniform(0.8, 2.5, (N, 1, 3)), 0, 255)
     c = np.clip(rng.uniform(-0.8, 1.0, (N, T, 3, 3)).cumsum(1) / 8, 0, 1)
     q = rng.normal(0.3, 0.3, (N, T, 3, 3))
-    batch = SequenceBatch(
-        grasps=[f"g{i}" for i in range(N)],
-        objects=["o"] * N,
-        fingers=ROBOTIQ_3F.finger_names,
-        t=np.tile(np.arange(T) * 0.02, (N, 1)),
-        g=g,
-        c=c,
-        q=q,
-        lengths=np.full(N, T),
-    )
-    x, y, valid, _ = network_arrays(batch, cfg, ROBOTIQ_3F)
-    norm = Normalisation.fit(x, valid, y, input_names(cfg, ROBOTIQ_3F))
-    return NetworkEstimator.build(cfg, ROBOTIQ_3F, norm, seed=seed), g, c
+    batch = SequenceBatch.from_arrays(g, c, ROBOTIQ_3F.finger_names, q=q)
+    return NetworkEstimator.fitted_to(cfg, ROBOTIQ_3F, batch, seed=seed), g, c
 
 
 SHAPES = {

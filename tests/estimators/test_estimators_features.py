@@ -49,16 +49,7 @@ def test_batch_and_live_features_agree_over_cycles_with_nan(layout):
     c[1, 30, 2, 1] = np.nan  # a dropped reading: NaN in cmax until the motor retreats
     cfg = NetworkConfig(layout=layout, features=("g", "c", "dg", "cmax"))
     N, T = g.shape[:2]
-    batch = SequenceBatch(
-        grasps=[f"cycle-{n}" for n in range(N)],
-        objects=["box"] * N,
-        fingers=("A", "B", "C"),
-        t=np.tile(np.arange(T) / 50.0, (N, 1)),
-        g=g,
-        c=c,
-        q=np.full((N, T, 3, 3), np.nan),
-        lengths=np.full(N, T),
-    )
+    batch = SequenceBatch.from_arrays(g, c, ROBOTIQ_3F.finger_names)
     whole = batch_features(batch, cfg, ROBOTIQ_3F)  # (N, T, F, D)
     assert np.isnan(whole[1, 40:100, 2]).any() and not np.isnan(whole[1, -1]).any()
     live = FeatureStream(cfg, ROBOTIQ_3F)

@@ -181,19 +181,9 @@ def test_every_backend_agrees_with_the_batch_prediction_through_an_opening(tiny_
 
     est = load_run(tiny_runs["gripstate"])
     g, c = cycle_path(np.random.default_rng(7))
-    N, T = g.shape[:2]
-    batch = SequenceBatch(
-        grasps=[f"cycle-{n}" for n in range(N)],
-        objects=["box"] * N,
-        fingers=est.hand.finger_names,
-        t=np.tile(np.arange(T) / 50.0, (N, 1)),
-        g=g,
-        c=c,
-        q=np.full((N, T, 3, 3), np.nan),
-        lengths=np.full(N, T),
-    )
+    batch = SequenceBatch.from_arrays(g, c, est.hand.finger_names)
     whole = np.asarray(est.predict(batch))  # (N, T, F, J)
     for backend in ["torch", *_backends(est)]:
         s = est.stream(backend)
-        for n in range(N):
+        for n in range(len(batch)):
             np.testing.assert_allclose(_run_stream(s, batch, n), whole[n], atol=2e-5, rtol=0)

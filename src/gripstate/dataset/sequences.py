@@ -128,6 +128,45 @@ class SequenceBatch:
         return np.isfinite(self.q) & self.valid[:, :, None, None]
 
     @classmethod
+    def from_arrays(
+        cls,
+        g: np.ndarray,
+        c: np.ndarray,
+        fingers: tuple[str, ...],
+        q: np.ndarray | None = None,
+        rate_hz: float = 50.0,
+        grasps: list[str] | None = None,
+        objects: list[str] | None = None,
+    ) -> SequenceBatch:
+        """N whole sequences of equal length from arrays (e.g. for a live step's test).
+
+        Args:
+            g: ``(N, T, F)`` counts. c: ``(N, T, F, S)`` in [0, 1].
+            q: ``(N, T, F, J)`` rad, or None (no ground truth: NaN with J = 3).
+            rate_hz: the sample rate; ``t`` is ``k / rate_hz``.
+            grasps, objects: ids (default ``grasp-0``, ... and ``unknown``).
+        """
+        g, c = np.asarray(g, dtype=np.float64), np.asarray(c, dtype=np.float64)
+        if g.ndim != 3 or c.ndim != 4 or c.shape[:3] != g.shape:
+            raise ValueError(
+                f"from_arrays: g (N, T, F) and c (N, T, F, S), got {g.shape}, {c.shape}"
+            )
+        N, T, F = g.shape
+        if len(fingers) != F:
+            raise ValueError(f"from_arrays: {len(fingers)} finger names for {F} fingers")
+        q = np.full((N, T, F, 3), np.nan) if q is None else np.asarray(q, dtype=np.float64)
+        return cls(
+            grasps=list(grasps) if grasps is not None else [f"grasp-{i}" for i in range(N)],
+            objects=list(objects) if objects is not None else ["unknown"] * N,
+            fingers=tuple(fingers),
+            t=np.tile(np.arange(T) / rate_hz, (N, 1)),
+            g=g,
+            c=c,
+            q=q,
+            lengths=np.full(N, T, dtype=np.int64),
+        )
+
+    @classmethod
     def from_sequences(
         cls, seqs: list[GraspSequence], fingers: tuple[str, ...] = ()
     ) -> SequenceBatch:

@@ -137,6 +137,19 @@ class NetworkEstimator(Estimator):
         torch.manual_seed(seed)
         return cls(config, hand, RecurrentNet(config, n_in, n_out), norm)
 
+    @classmethod
+    def fitted_to(
+        cls, config: NetworkConfig, hand: Hand, batch: SequenceBatch, seed: int = 0
+    ) -> NetworkEstimator:
+        """An untrained estimator with seeded weights and its normalisation fitted to
+        ``batch`` (its inputs, and its ``q`` where there is any; without, targets of 0): a
+        network of the right shape for timing or testing a live step without training one."""
+        x, y, valid, _ = network_arrays(batch, config, hand)
+        if not np.isfinite(y[valid]).any():  # no ground truth: targets of 0 size the output
+            y = np.zeros_like(y)
+        norm = Normalisation.fit(x, valid, y, input_names(config, hand))
+        return cls.build(config, hand, norm, seed=seed)
+
     @property
     def std_sources(self) -> tuple[str, ...]:
         """The std sources this network has (see :mod:`.uncertainty`)."""

@@ -37,7 +37,7 @@ def cycle_path(rng: np.random.Generator, n: int = 2) -> tuple[np.ndarray, np.nda
     """Motor positions ``(n, T, 3)`` of a close, a dip under load, an opening and a re-close,
     with random contacts ``(n, T, 3, 3)`` (a fresh contact pattern in each phase)."""
     close = np.linspace(6, 150, 60)
-    dip = 150 - np.minimum(np.arange(10), 20 - np.arange(10)) * 0.9  # < the retreat, and back
+    dip = 150 - np.arange(10) * 0.9  # a dip of less than the retreat under load
     opening = np.linspace(150, 40, 40)  # a partial opening
     reclose = np.linspace(40, 160, 50)
     g1 = np.concatenate([close, dip, opening, reclose])

@@ -58,3 +58,23 @@ def test_batch_and_live_features_agree_over_cycles_with_nan(layout):
         for t in range(T):
             feats, _ = live.step(g[n, t], c[n, t])
             np.testing.assert_array_equal(feats, whole[n, t])
+
+
+def test_cmax_starts_over_only_strictly_beyond_the_retreat_and_never_without_one():
+    g = np.array([[[100.0], [100 - CMAX_RETREAT_COUNTS], [100 - CMAX_RETREAT_COUNTS - 1]]])
+    c = np.array([[[[0.9]], [[0.1]], [[0.2]]]])  # (1, 3, 1, 1)
+    m = contact_max(g, c)[0, :, 0, 0]
+    assert m.tolist() == [0.9, 0.9, 0.2]  # a tie is not a retreat; one count more is
+    assert contact_max(g, c, None)[0, :, 0, 0].tolist() == [0.9, 0.9, 0.9]
+
+
+def test_a_run_config_from_before_the_retreat_rule_keeps_the_running_maximum():
+    from gripstate.training import preset
+
+    new = preset("gripstate").network
+    assert new.cmax_retreat_counts == CMAX_RETREAT_COUNTS
+    old = {k: v for k, v in new.to_dict().items() if k != "cmax_retreat_counts"}
+    assert NetworkConfig.from_dict(old).cmax_retreat_counts is None
+    assert NetworkConfig.from_dict(new.to_dict()) == new
+    with pytest.raises(ValueError, match="cmax_retreat_counts"):
+        NetworkConfig(cmax_retreat_counts=-1.0)

@@ -172,14 +172,19 @@ def test_outputs_are_clipped_to_the_joint_limits_and_counted(tiny_data, tiny_run
     assert prov["clamped_to_joint_limits"] == est.last_clamped
 
 
-def test_every_backend_agrees_with_the_batch_prediction_through_an_opening(tiny_runs):
-    """Over a close, an opening and a re-close (``cmax`` starts over when the motor retreats)
-    every live backend gives what the whole-sequence prediction gives."""
+@pytest.mark.parametrize("retreat", [16.0, None])
+def test_every_backend_agrees_with_the_batch_prediction_through_an_opening(tiny_runs, retreat):
+    """Over a close, an opening and a re-close (``cmax`` starts over when the motor retreats,
+    or with ``cmax_retreat_counts=None``, as runs made before it, never) every live backend
+    gives what the whole-sequence prediction gives."""
+    import dataclasses
+
     from network_runs import cycle_path
 
     from gripstate.dataset.sequences import SequenceBatch
 
     est = load_run(tiny_runs["gripstate"])
+    est.config = dataclasses.replace(est.config, cmax_retreat_counts=retreat)
     g, c = cycle_path(np.random.default_rng(7))
     batch = SequenceBatch.from_arrays(g, c, est.hand.finger_names)
     whole = np.asarray(est.predict(batch))  # (N, T, F, J)

@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from gripstate.estimators.networks.config import NetworkConfig
-from gripstate.estimators.networks.features import CMAX_RETREAT_COUNTS, feature_width
+from gripstate.estimators.networks.features import feature_width
 from gripstate.hand import Hand
 
 __all__ = ["numba_available", "input_index", "tanh_rational", "CompiledStep", "STD_SOURCES"]
@@ -469,7 +469,7 @@ class CompiledStep:
         self._consts = np.concatenate(
             [np.broadcast_to(var_unit, (n_out,))]
             + [np.broadcast_to(a, (F, J)).ravel() for a in (scale, lower, upper)]
-            + [np.array([CMAX_RETREAT_COUNTS])]
+            + [np.array([config.cmax_retreat])]
         ).astype(np.float64)
         self._out = np.zeros((2, F, J))
         self.q, self.std = self._out[0], self._out[1]

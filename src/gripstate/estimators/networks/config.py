@@ -14,8 +14,10 @@ input features it reads and what it predicts:
 
 Features per finger (``D`` is the sum of their widths, S sensors and J joints per finger):
 ``g`` motor position (1), ``c`` contact readings (S), ``dg`` change of g since the previous
-sample (1), ``cmax`` running maximum of each contact since the grasp started (S), ``openloop``
-and ``analytical`` the estimates of those estimators (J each). ``residual`` makes the network
+sample (1), ``cmax`` running maximum of each contact over the current closing motion (S; it
+starts over when the finger's motor retreats ``cmax_retreat_counts`` below its highest
+position, see :func:`.features.contact_max`), ``openloop`` and ``analytical`` the estimates of
+those estimators (J each). ``residual`` makes the network
 predict the correction to one of those estimates instead of the angles themselves.
 """
 
@@ -26,12 +28,20 @@ from typing import Any
 
 from gripstate.config import config_from_dict
 
-__all__ = ["NetworkConfig", "FEATURES", "BASE_FEATURES", "CELLS", "LAYOUTS"]
+__all__ = ["NetworkConfig", "FEATURES", "BASE_FEATURES", "CELLS", "LAYOUTS", "CMAX_RETREAT_COUNTS"]
 
 FEATURES = ("g", "c", "dg", "cmax", "openloop", "analytical")
 BASE_FEATURES = ("openloop", "analytical")  # features that are another estimator's output
 CELLS = ("lstm", "gru")
 LAYOUTS = ("finger", "hand", "shared")
+
+#: The default ``cmax_retreat_counts``: how far (motor register counts) a finger's motor must
+#: fall below its highest position of the current closing before ``cmax`` starts over. Above
+#: the largest dip of a closing motion in the simulated datasets (10 counts: the motor yields a
+#: little under load), well below an opening (the hand opens over about 230 counts), so
+#: ``cmax`` of a closing-only grasp is the plain running maximum, and a re-close after an
+#: opening does not inherit the last grasp's contacts.
+CMAX_RETREAT_COUNTS = 16.0
 
 
 @dataclass(frozen=True)
@@ -52,6 +62,9 @@ class NetworkConfig:
         dropout: dropout between recurrent layers (only with ``layers > 1``).
         analytical_threshold: contact threshold of the analytical estimate feature.
         ensemble: independently initialised copies of the network, averaged.
+        cmax_retreat_counts: the motor retreat (counts) that starts ``cmax`` over; None: never
+            (the running maximum since the grasp began, as before this field existed: a run
+            folder written then loads with None, so it keeps the feature it was trained on).
     """
 
     layout: str = "hand"
@@ -65,6 +78,7 @@ class NetworkConfig:
     dropout: float = 0.0
     analytical_threshold: float = 0.7
     ensemble: int = 1
+    cmax_retreat_counts: float | None = CMAX_RETREAT_COUNTS
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "head", tuple(int(h) for h in self.head))
@@ -95,6 +109,11 @@ class NetworkConfig:
             raise ValueError(f"network.ensemble: expected an integer >= 1, got {self.ensemble!r}")
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"network.dropout: expected a value in [0, 1), got {self.dropout}")
+        r = self.cmax_retreat_counts
+        if r is not None and not (isinstance(r, int | float) and r > 0 and r == r):
+            raise ValueError(
+                f"network.cmax_retreat_counts: expected None or a positive number, got {r!r}"
+            )
         if not 0.0 <= self.analytical_threshold <= 1.0:
             raise ValueError(
                 "network.analytical_threshold: expected a value in [0, 1], got "
@@ -117,5 +136,14 @@ class NetworkConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any], source: str = "network config") -> NetworkConfig:
-        """Parse :meth:`to_dict` output; unknown or ill-typed fields name ``source``."""
+        """Parse :meth:`to_dict` output; unknown or ill-typed fields name ``source``. A config
+        without ``cmax_retreat_counts`` (written before it existed) gets None: its feature."""
+        if isinstance(d, dict) and "cmax_retreat_counts" not in d:
+            d = {**d, "cmax_retreat_counts": None}
         return config_from_dict(cls, d, source)
+
+    @property
+    def cmax_retreat(self) -> float:
+        """``cmax_retreat_counts`` as a number (infinity for None: never starts over)."""
+        r = self.cmax_retreat_counts
+        return float("inf") if r is None else float(r)

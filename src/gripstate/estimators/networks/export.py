@@ -13,8 +13,8 @@ input               shape      meaning
 ``started_in``      (1,)       0 at the first sample of a grasp, else 1 (with dg or cmax)
 ``g_prev_in``       (F,)       the previous sample's g (with the ``dg`` feature)
 ``cmax_in``         (F, S)     the running maximum of c this closing (with the ``cmax`` feature)
-``peak_in``         (F,)       the motor's highest position this closing (with ``cmax``; see
-                               :func:`.features.contact_max`)
+``peak_in``         (F,)       the motor's highest position this closing (with ``cmax`` and a
+                               ``cmax_retreat_counts``; see :func:`.features.contact_max`)
 ``h_in_L``          (K, B, H)  hidden state of recurrent layer L, every member
 ``c_in_L``          (K, B, H)  cell state of LSTM layer L
 ==================  =========  ==========================================================
@@ -41,7 +41,6 @@ from typing import Any
 
 import numpy as np
 
-from gripstate.estimators.networks.features import CMAX_RETREAT_COUNTS
 from gripstate.estimators.networks.step import StepWeights, step_weights
 from gripstate.provenance import json_default, versions
 
@@ -57,7 +56,8 @@ __all__ = [
 
 OPSET = 17  # ONNX Runtime >= 1.12 and TensorRT >= 8.5 read it
 EXPORT_FORMAT = "gripstate-onnx-step"
-EXPORT_FORMAT_VERSION = 1
+# 2: the state pair peak_in/peak_out with cmax (cmax starts over on a retreat of the motor)
+EXPORT_FORMAT_VERSION = 2
 
 
 class ExportError(ValueError):
@@ -89,7 +89,8 @@ def state_spec(est: Any) -> list[dict[str, Any]]:
         out.append(("g_prev_in", "g_prev_out", [F]))
     if "cmax" in cfg.features:
         out.append(("cmax_in", "cmax_out", [F, S]))
-        out.append(("peak_in", "peak_out", [F]))
+        if cfg.cmax_retreat_counts is not None:  # else the running maximum since the start
+            out.append(("peak_in", "peak_out", [F]))
     for layer in range(cfg.layers):
         shape = [cfg.ensemble, B, cfg.hidden]
         out.append((f"h_in_{layer}", f"h_out_{layer}", shape))
@@ -154,8 +155,11 @@ def _features(gr: _Graph, est: Any) -> str:
             dg = gr.op("Mul", gr.op("Sub", "g", "g_prev_in"), "started_in")  # 0 at the start
             gr.op("Identity", "g", out="g_prev_out")
             parts.append(gr.op("Unsqueeze", dg, axis1))
+        elif f == "cmax" and cfg.cmax_retreat_counts is None:  # since the grasp began
+            cmax = gr.op("Where", started, gr.op("Max", "cmax_in", "c"), "c", out="cmax_out")
+            parts.append(cmax)
         elif f == "cmax":  # features.contact_max: start over at a grasp's start or a retreat
-            retreat = gr.const([CMAX_RETREAT_COUNTS], "retreat")
+            retreat = gr.const([cfg.cmax_retreat_counts], "retreat")
             back = gr.op("Less", "g", gr.op("Sub", "peak_in", retreat))  # (F,) bool
             start = gr.op("Or", gr.op("Not", started), back)
             gr.op("Where", start, "g", gr.op("Max", "peak_in", "g"), out="peak_out")

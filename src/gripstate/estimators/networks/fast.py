@@ -31,7 +31,7 @@ from __future__ import annotations
 import numpy as np
 
 from gripstate.estimators.networks.config import NetworkConfig
-from gripstate.estimators.networks.features import CMAX_RETREAT_COUNTS, feature_width
+from gripstate.estimators.networks.features import feature_width
 from gripstate.estimators.networks.step import StepWeights
 from gripstate.hand import Hand
 
@@ -206,6 +206,7 @@ class FastInput:
         self._g_prev = np.zeros(F)
         self._cmax = np.zeros((F, S))
         self._peak = np.zeros(F)  # the motor's highest position this closing, counts
+        self._retreat = config.cmax_retreat
         self._D = D
         self.reset()
 
@@ -225,7 +226,7 @@ class FastInput:
             self._cmax[:] = cv
             self._first = False
         else:  # features.contact_max, one sample
-            start = gv < self._peak - CMAX_RETREAT_COUNTS
+            start = gv < self._peak - self._retreat
             np.maximum(self._peak, gv, out=self._peak)
             np.maximum(self._cmax, cv, out=self._cmax)
             if start.any():

@@ -27,7 +27,7 @@ import numpy as np
 
 from gripstate.dataset.sequences import SequenceBatch
 from gripstate.estimators.base import Estimator, Stream
-from gripstate.estimators.networks.config import NetworkConfig
+from gripstate.estimators.networks.config import CMAX_RETREAT_COUNTS, NetworkConfig
 from gripstate.hand import Hand
 
 __all__ = [
@@ -41,16 +41,8 @@ __all__ = [
 ]
 
 
-#: How far (motor register counts) a finger's motor must fall below its highest position of the
-#: current closing before ``cmax`` starts over. Above the largest dip of a closing motion in the
-#: simulated datasets (10 counts: the motor yields a little under load), well below an opening
-#: (the hand opens over about 230 counts), so ``cmax`` of a closing-only grasp is the plain
-#: running maximum, and a re-close after an opening does not inherit the last grasp's contacts.
-CMAX_RETREAT_COUNTS = 16.0
-
-
 def contact_max(
-    g: np.ndarray, c: np.ndarray, retreat_counts: float = CMAX_RETREAT_COUNTS
+    g: np.ndarray, c: np.ndarray, retreat_counts: float | None = CMAX_RETREAT_COUNTS
 ) -> np.ndarray:
     """The ``cmax`` feature of whole sequences: the running maximum of each contact reading over
     the current closing motion of its finger.
@@ -62,16 +54,22 @@ def contact_max(
         else:
             peak[t] = max(peak[t-1], g[t]); cmax[t] = max(cmax[t-1], c[t])
 
+    (strictly below: a motor exactly ``retreat_counts`` below its peak does not start over).
     While the hand opens, ``cmax`` therefore starts over every ``retreat_counts`` counts and ends
-    near the open hand's readings; closing again, it rises only with the new contacts.
+    near the open hand's readings; closing again, it rises only with the new contacts. g is
+    register counts (integers), so float32 (the ONNX graph) and float64 decide alike.
 
     Args:
         g: ``(N, T, F)`` motor positions, counts.
         c: ``(N, T, F, S)`` contact readings.
-        retreat_counts: the retreat that starts a new closing motion, counts.
+        retreat_counts: the retreat that starts a new closing motion, counts; None: never
+            (the running maximum since the grasp began).
     Returns:
-        ``(N, T, F, S)``, NaN where ``np.maximum`` gives NaN (a NaN reading stays until a start).
+        ``(N, T, F, S)``, NaN where ``np.maximum`` gives NaN: a NaN reading stays until the
+        next start; a NaN motor position makes the peak NaN, and nothing starts over for the
+        rest of the grasp.
     """
+    retreat = float("inf") if retreat_counts is None else float(retreat_counts)
     g = np.asarray(g, dtype=np.float64)
     c = np.asarray(c, dtype=np.float64)
     out = np.empty(np.broadcast_shapes(c.shape), dtype=np.float64)
@@ -81,7 +79,7 @@ def contact_max(
     m = c[:, 0].copy()  # (N, F, S)
     out[:, 0] = m
     for t in range(1, c.shape[1]):
-        start = g[:, t] < peak - retreat_counts  # (N, F)
+        start = g[:, t] < peak - retreat  # (N, F)
         peak = np.where(start, g[:, t], np.maximum(peak, g[:, t]))
         m = np.where(start[..., None], c[:, t], np.maximum(m, c[:, t]))
         out[:, t] = m
@@ -174,7 +172,7 @@ def batch_features(
             dg[:, 1:] = g[:, 1:] - g[:, :-1]
             parts.append(dg[..., None])
         elif f == "cmax":
-            parts.append(contact_max(g, c))
+            parts.append(contact_max(g, c, config.cmax_retreat_counts))
         else:
             parts.append(_fill_padding(base[f], batch.lengths))
     return np.concatenate(parts, axis=-1)
@@ -211,7 +209,7 @@ class FeatureStream:
         if self._cmax is None or self._peak is None:
             self._peak, self._cmax = g.copy(), c.copy()
         else:  # contact_max, one sample
-            start = g < self._peak - CMAX_RETREAT_COUNTS
+            start = g < self._peak - self.config.cmax_retreat
             self._peak = np.where(start, g, np.maximum(self._peak, g))
             self._cmax = np.where(start[:, None], c, np.maximum(self._cmax, c))
         parts = []

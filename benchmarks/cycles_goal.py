@@ -5,7 +5,8 @@ objects, hand and noise streams; ``docs/simulator.md``), so one grasp split is t
 both. For each network pair (trained on closing, trained on cycles) this prints and writes:
 
 * its per-phase MAE on the cycles test grasps over its whole-motion MAE on the closing-only test
-  grasps, with a BCa bootstrap interval resampling the same test grasps in both
+  grasps, with a BCa bootstrap interval resampling the same test grasps' objects in both (an
+  object's grasps are not independent; with ``--clusters grasps``, whole grasps)
   (goal: at most 1.2 in every phase);
 * its per-phase MAE minus the analytical model's, paired by grasp (goal: below 0 in every phase,
   conclusively when the interval excludes 0).
@@ -56,6 +57,7 @@ def main() -> None:
     ap.add_argument("--cycles-run", required=True)
     ap.add_argument("--bootstrap", type=int, default=2000)
     ap.add_argument("--out", default=None)
+    ap.add_argument("--clusters", choices=("objects", "grasps"), default="objects")
     a = ap.parse_args()
     closing, cycles = load_dataset(a.closing), load_dataset(a.cycles)
     split = json.loads((Path(a.cycles_run) / "split.json").read_text())
@@ -70,18 +72,25 @@ def main() -> None:
     net = _grasp_sums(net_y, cycles, test, phases=True)
     ana = _grasp_sums(fh, cycles, test, phases=True)
     base_mae = base_s.sum() / base_c.sum()
+    cl = [cycles.grasp_objects()[g] for g in test] if a.clusters == "objects" else None
+
+    def epochs(run: str) -> int:
+        cfg = json.loads((Path(run) / "config.json").read_text())
+        return int(cfg["training"]["config"]["train"]["epochs"])
+
     out: dict = {
         "closing_only_mae_rad": float(base_mae),
         "test_grasps": test,
         "phases": {},
         "runs": {"closing": a.closing_run, "cycles": a.cycles_run},
+        "epochs": {"closing": epochs(a.closing_run), "cycles": epochs(a.cycles_run)},
         "best_val_mae_rad": {  # the selection metric: each run's validation grasps
             k: json.loads((Path(r) / "metrics.json").read_text()).get("best_val_mae_rad")
             for k, r in (("closing", a.closing_run), ("cycles", a.cycles_run))
         },
         "datasets": {"closing": a.closing, "cycles": a.cycles},
         "bootstrap": a.bootstrap,
-        "interval": "BCa, paired over whole test grasps (scipy.stats.bootstrap)",
+        "interval": f"BCa, paired, resampling the test grasps' {a.clusters} (scipy.stats)",
         "versions": versions(("gripstate", "numpy", "scipy", "torch")),
     }
     deg = 180 / math.pi
@@ -94,9 +103,9 @@ def main() -> None:
         s, c = net[p]
         sa, ca = ana[p]
         mae, mae_a = s.sum() / c.sum(), sa.sum() / ca.sum()
-        ci = M.bootstrap_mean_ci(s, c, n_resamples=n)
-        ratio = M.paired_bootstrap_ratio(s, c, base_s, base_c, n_resamples=n)
-        diff = M.paired_bootstrap_difference(s, c, sa, ca, n_resamples=n)
+        ci = M.bootstrap_mean_ci(s, c, n_resamples=n, clusters=cl)
+        ratio = M.paired_bootstrap_ratio(s, c, base_s, base_c, n_resamples=n, clusters=cl)
+        diff = M.paired_bootstrap_difference(s, c, sa, ca, n_resamples=n, clusters=cl)
         lo_r, hi_r = ratio["ci"]
         lo_d, hi_d = diff["ci"]
         out["phases"][p] = {
@@ -104,7 +113,8 @@ def main() -> None:
             "ci_rad": [float(ci[0]), float(ci[1])],
             "ratio_to_closing_only": float(mae / base_mae),
             "ratio_ci": [lo_r, hi_r],
-            "goal_ratio_met": bool(mae / base_mae <= 1.2),
+            "goal_ratio_met": bool(mae / base_mae <= 1.2),  # by the point ratio
+            "ratio_below_goal_conclusively": bool(hi_r <= 1.2),  # the interval's upper end
             "analytical_mae_rad": float(mae_a),
             "minus_analytical_rad": float(mae - mae_a),
             "minus_analytical_ci": [lo_d, hi_d],

@@ -81,7 +81,9 @@ def slim(src: Path, dst: Path) -> None:
 
 
 def main() -> None:
-    if len(sys.argv) == 4 and sys.argv[1] == "--slim":
+    if "--slim" in sys.argv[1:]:
+        if len(sys.argv) != 4 or sys.argv[1] != "--slim":
+            raise SystemExit("usage: cycles_tables.py --slim METRICS_JSON OUT_JSON")
         slim(Path(sys.argv[2]), Path(sys.argv[3]))
         return
     d = Path(sys.argv[1] if len(sys.argv) > 1 else "docs/results/cycles")

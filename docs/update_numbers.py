@@ -713,44 +713,51 @@ def _goal_misses(g: dict[str, Any]) -> list[tuple[str, float]]:
 def cycles_summary(res: dict[str, dict[str, Any]]) -> str:
     """docs/results/cycles/: per-phase MAE (deg) of gripstate's network trained on cycles and
     of the analytical model on the grasp split, the closing-only network's opening error, the
-    1.2x goal on both splits, and the held-out world's per-phase errors."""
+    1.2x goal on both splits (point ratios, and whether the intervals' upper ends are below),
+    and the held-out world's per-phase errors."""
     m, o = res["eval_cycles_grasp_split"], res["goal_object_split"]
-    g = res.get("goal_grasp_split_300_epochs", res["goal_grasp_split"])
+    g = res["goal_grasp_split_300_epochs"]
+    ep = m["estimators"]["gripstate"]["description"]["training"]["config"]["train"]["epochs"]
+    if ep != g["epochs"]["cycles"]:
+        raise ValueError(
+            f"cycles: the grasp-split evaluation's gripstate ran {ep} epochs, "
+            f"goal_grasp_split_300_epochs.json's {g['epochs']['cycles']}"
+        )
     phases = m["phases"]["phases"]
+    closing_runs = [n for n in m["phases"]["estimators"] if n.startswith("gripstate (")]
+    if len(closing_runs) != 1:
+        raise ValueError(f"cycles: expected one closing-only gripstate run, got {closing_runs}")
+    closing_only = m["phases"]["estimators"][closing_runs[0]]["opening"]["mae"] * DEG
 
-    def epochs(metrics: dict[str, Any], name: str = "gripstate") -> int:
-        return metrics["estimators"][name]["description"]["training"]["config"]["train"]["epochs"]
+    def verdict(goal: dict[str, Any]) -> str:
+        miss = _goal_misses(goal)
+        if miss:
+            return f"missed in {len(miss)} of {len(goal['phases'])} phases: " + ", ".join(
+                f"{k} {r:.2f}x" for k, r in miss
+            )
+        top = max(r["ratio_to_closing_only"] for r in goal["phases"].values())
+        upper = max(r["ratio_ci"][1] for r in goal["phases"].values())
+        sure = all(r.get("ratio_below_goal_conclusively") for r in goal["phases"].values())
+        return f"met in every phase by the point ratios (largest {top:.2f}x)" + (
+            "" if sure else f", not conclusively: the intervals reach {upper:.2f}x"
+        )
 
-    closing_name = next(n for n in m["phases"]["estimators"] if n.startswith("gripstate ("))
-    closing_only = m["phases"]["estimators"][closing_name]["opening"]["mae"] * DEG
-    miss = _goal_misses(g)
-    miss_o = _goal_misses(o)
-    grasp = (
-        "missed while " + ", ".join(f"{k} ({r:.2f}x)" for k, r in miss)
-        if miss
-        else "met in every phase"
-    )
-    worst = max(r["ratio_to_closing_only"] for r in g["phases"].values())
-    obj = (
-        f"missed on unseen objects in {len(miss_o)} of {len(o['phases'])} phases "
-        f"({', '.join(f'{k} ({r:.2f}x)' for k, r in miss_o)})"
-        if miss_o
-        else "met on unseen objects in every phase"
-    )
+    from gripstate.training import preset
+
+    budget = f"its preset's {ep}" if preset("gripstate").train.epochs == ep else f"{ep}"
     text = (
-        f"at its preset's {epochs(m)} epochs, gripstate's network trained on cycles has "
+        f"at {budget} epochs, gripstate's network trained on cycles has "
         f"{_phase_maes(m, 'gripstate')}° MAE while "
         f"{' / '.join(PHASE_WORDS.get(k, k) for k in phases)}, against the analytical model's "
         f"{_phase_maes(m, 'analytical')}°; the same network trained on closing grasps only errs "
         f"by {closing_only:.2f}° while opening. The goal of at most 1.2x the closing-only error "
-        f"is {grasp} on the grasp split (largest ratio {worst:.2f}x), and {obj}"
+        f"is {verdict(g)} on the grasp split; on unseen objects (the object split, "
+        f"{o['epochs']['cycles']}-epoch runs) it is {verdict(o)}"
     )
-    if "eval_cycles_object_split" in res:
-        text += f" ({epochs(res['eval_cycles_object_split'])} epochs)"
     held = res.get("eval_cycles_heldout_stiff")
     if held is not None:
         text += (
-            "; on the held-out world mechanism_stiff_linkage (never trained on) the network "
+            ". On the held-out world mechanism_stiff_linkage (never trained on) the network "
             f"has {_phase_maes(held, 'gripstate')}° and the analytical model "
             f"{_phase_maes(held, 'analytical')}°"
         )

@@ -1,4 +1,4 @@
-"""Where the live loop's gripper I/O time goes: one status read, split, measured side by side.
+"""Where the live loop's gripper I/O time goes: a status read and its parts, one after another.
 
 The live tick against the simulated gripper or the physics twin spends most of its time in one
 Modbus status read (``RobotiqGripper.status()``, the pymodbus client, over loopback, to the
@@ -9,10 +9,14 @@ loop's spacing (one request per ``--period`` ms, so each one wakes idle processe
   what the machine's wake-ups and loopback cost before any Modbus;
 * ``status``: ``RobotiqGripper.status()`` against ``serve-sim`` (kinematic) in another process,
   the live loop's read;
-* ``server_handling``: inside a server in this process, the time from pymodbus's
-  ``callback_data`` (request bytes in) to the start of its response ``send``, and the send
-  itself (pymodbus's framing and our register model; the rest of ``status`` is the client's
-  encode/decode and the wake-ups).
+* ``status_in_process``, ``server_handling``, ``server_send``: the same read against a server
+  in a thread of this process, and inside that server the time from pymodbus's
+  ``callback_data`` (the request's first bytes in) to the start of its response ``send``, and
+  the send itself (pymodbus's framing and our register model). What is left of
+  ``status_in_process`` is the client's encode/decode and the wake-ups.
+
+The three parts run one after another in one process (not interleaved), so they compare as
+medians of the same machine minutes apart; a p99 of a part is not a part of a p99.
 
 Prints p50 / p99 in ms; ``--json FILE`` writes them with the machine's state
 (``benchmarks/_meta.py``).
@@ -83,8 +87,8 @@ def socket_echo(n: int, period_s: float) -> list[float]:
 
             return _paced(once, n, period_s)
     finally:
-        proc.terminate()
-        proc.wait(5)
+        proc.kill()
+        proc.wait()
 
 
 def status_read(n: int, period_s: float) -> list[float]:
@@ -92,20 +96,20 @@ def status_read(n: int, period_s: float) -> list[float]:
 
     port = free_port()
     cmd = [sys.executable, "-m", "gripstate", "gripper", "serve-sim", "--port", str(port)]
-    proc = subprocess.Popen(
-        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tempfile.mkdtemp()
-    )
-    try:
-        wait_port(port)
-        with RobotiqGripper.from_url(f"tcp://127.0.0.1:{port}") as g:
-            return _paced(g.status, n, period_s)
-    finally:
-        proc.terminate()
-        proc.wait(5)
+    with tempfile.TemporaryDirectory() as cwd:
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=cwd)
+        try:
+            wait_port(port)
+            with RobotiqGripper.from_url(f"tcp://127.0.0.1:{port}") as g:
+                return _paced(g.status, n, period_s)
+        finally:
+            proc.kill()
+            proc.wait()
 
 
-def server_handling(n: int, period_s: float) -> tuple[list[float], list[float]]:
-    """(request in -> send start, send) per request, timed inside pymodbus's request handler."""
+def server_handling(n: int, period_s: float) -> tuple[list[float], list[float], list[float]]:
+    """(the client's status read, request in -> send start, send) per request, against a
+    server in this process, timed inside pymodbus's request handler."""
     from pymodbus.server import requesthandler as rh
 
     from gripstate.hardware.robotiq import RobotiqGripper
@@ -113,18 +117,19 @@ def server_handling(n: int, period_s: float) -> tuple[list[float], list[float]]:
 
     handler = rh.ServerRequestHandler
     callback, send = handler.callback_data, handler.server_send
-    arrived: list[float] = []
+    first: list[float] = []  # the first bytes of the request being answered
     handling: list[float] = []
     sending: list[float] = []
 
     def timed_callback(self, data, addr=None):  # noqa: ANN001, ANN202 - pymodbus's signature
-        arrived.append(time.perf_counter())
+        if not first:
+            first.append(time.perf_counter())
         return callback(self, data, addr)
 
     def timed_send(self, pdu, addr):  # noqa: ANN001, ANN202
         t = time.perf_counter()
         out = send(self, pdu, addr)
-        handling.append(t - arrived[-1])
+        handling.append(t - first.pop())
         sending.append(time.perf_counter() - t)
         return out
 
@@ -132,10 +137,10 @@ def server_handling(n: int, period_s: float) -> tuple[list[float], list[float]]:
     try:
         with SimulatedGripperServer(SimulatedGripper(), port=0) as server:
             with RobotiqGripper.from_url(f"tcp://127.0.0.1:{server.port}") as g:
-                _paced(g.status, n, period_s)
+                total = _paced(g.status, n, period_s)
     finally:
         handler.callback_data, handler.server_send = callback, send
-    return handling, sending
+    return total, handling, sending
 
 
 def main() -> None:
@@ -148,10 +153,11 @@ def main() -> None:
     n, period, skip = a.requests, a.period / 1000.0, max(1, a.requests // 10)
     echo = _stats(socket_echo(n, period), skip)
     status = _stats(status_read(n, period), skip)
-    handling, sending = server_handling(n, period)
+    total, handling, sending = server_handling(n, period)
     results = {
         "socket_echo": echo,
         "status": status,
+        "status_in_process": _stats(total, skip),
         "server_handling": _stats(handling, skip),
         "server_send": _stats(sending, skip),
     }

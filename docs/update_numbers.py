@@ -420,20 +420,29 @@ def live_table(res: dict[str, Any]) -> str:
 
 
 def live_modbus_rtt(res: dict[str, Any]) -> str:
-    """benchmarks/bench_modbus_rtt.py's JSON: one status read split into its parts."""
+    """benchmarks/bench_modbus_rtt.py's JSON: a status read and its parts (medians; the parts
+    are measured one after another, so only their medians compare)."""
     m = res["meta"]
 
     def pp(name: str) -> str:
         r = res[name]
         return f"p50 {r['p50_ms']:.2f} / p99 {r['p99_ms']:.2f} ms"
 
+    rest = (
+        res["status_in_process"]["p50_ms"]
+        - res["server_handling"]["p50_ms"]
+        - res["server_send"]["p50_ms"]
+    )
     return (
         f"`{m['command']}` ({m['requests']} requests, one per {m['period_ms']:g} ms; "
         f"{_ran(m)}; pymodbus {m['versions'].get('pymodbus', '?')}): a status read "
         f"`RobotiqGripper.status()` against `serve-sim` in another process {pp('status')}; "
-        f"of that, inside the pymodbus server, from the request's bytes to the start of the "
-        f"response's send {pp('server_handling')} and the send {pp('server_send')}; a plain "
-        f"12-byte asyncio echo between two processes at the same spacing {pp('socket_echo')}"
+        f"against the same server in a thread of the reading process {pp('status_in_process')}, "
+        f"of which, by the medians, pymodbus's server spends {res['server_handling']['p50_ms']:.2f}"
+        f" ms from the request's first bytes to its response's send and "
+        f"{res['server_send']['p50_ms']:.2f} ms sending, leaving {rest:.2f} ms for the client "
+        f"and the wake-ups; a plain 12-byte asyncio echo between two processes at the same "
+        f"spacing {pp('socket_echo')}"
     )
 
 

@@ -37,7 +37,9 @@ def url():
         yield f"tcp://127.0.0.1:{server.port}"
 
 
-def start_live(url: str, tmp_path: Path) -> tuple[subprocess.Popen, Path, Path]:
+def start_live(
+    url: str, tmp_path: Path, sigint_ignored: bool = False
+) -> tuple[subprocess.Popen, Path, Path]:
     runner = CliRunner()
     assert runner.invoke(app, ["gripper", "activate", "--gripper", url]).exit_code == 0
     r = runner.invoke(app, ["gripper", "move", "250", "--gripper", url, "--no-wait"])
@@ -60,7 +62,15 @@ def start_live(url: str, tmp_path: Path) -> tuple[subprocess.Popen, Path, Path]:
         "--out",
         str(out),
     ]
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    # SIGINT's disposition as a background job (`cmd &`) has it (ignored), or the default
+    ignore = signal.SIG_IGN if sigint_ignored else signal.SIG_DFL
+    proc = subprocess.Popen(
+        cmd,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, ignore),
+    )
     deadline = time.monotonic() + 20
     while time.monotonic() < deadline:  # wait for about half a second of samples
         if journal_path(rec).exists() and len(journal_path(rec).read_bytes().splitlines()) > 25:
@@ -76,9 +86,18 @@ def published(out: Path) -> list[dict]:
     return [json.loads(x) for x in out.read_text().splitlines() if x.strip()]
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT])
-def test_terminating_signals_finalise_the_recording(url, tmp_path, sig):
-    proc, rec, out = start_live(url, tmp_path)
+@pytest.mark.parametrize(
+    "sig, sigint_ignored",
+    [
+        (signal.SIGTERM, False),
+        (signal.SIGHUP, False),
+        (signal.SIGINT, False),
+        (signal.SIGINT, True),
+    ],
+)
+def test_terminating_signals_finalise_the_recording(url, tmp_path, sig, sigint_ignored):
+    """Also SIGINT to a session started as a background job, which inherits SIGINT ignored."""
+    proc, rec, out = start_live(url, tmp_path, sigint_ignored)
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 0, err.decode()[-2000:]

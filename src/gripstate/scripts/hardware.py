@@ -308,13 +308,16 @@ def _serve_physics(
 @contextlib.contextmanager
 def signals_as_interrupt() -> Iterator[None]:
     """SIGTERM (timeout, systemd, ROS 2 launch) and SIGHUP (a closed terminal) end the session
-    like Ctrl-C: the loop stops, the recording is finalised. Restored afterwards."""
+    like Ctrl-C: the loop stops, the recording is finalised. SIGINT too, also when the process
+    was started with it ignored (a shell's background job, `cmd &`, ignores SIGINT, and Python
+    then keeps ignoring it: `kill -INT` would not stop the session). Restored afterwards."""
     import signal
 
     def interrupt(signum: int, frame: object) -> None:
         raise KeyboardInterrupt
 
-    wanted = [getattr(signal, n) for n in ("SIGTERM", "SIGHUP") if hasattr(signal, n)]
+    names = ("SIGTERM", "SIGHUP", "SIGINT")
+    wanted = [getattr(signal, n) for n in names if hasattr(signal, n)]
     previous = {sig: signal.signal(sig, interrupt) for sig in wanted}
     try:
         yield

@@ -224,6 +224,25 @@ def bootstrap_mean_ci(
     return _bca((cs, cc), _ratio, n_resamples, confidence, seed)
 
 
+def _paired(
+    arrays: tuple[Any, Any, Any, Any],
+    statistic: Any,
+    n_resamples: int,
+    confidence: float,
+    seed: int,
+    clusters: Sequence[Any] | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The pooled means of A and B and a paired BCa interval of ``statistic`` over clusters,
+    from ``(sums_a, counts_a, sums_b, counts_b)`` of equal shape."""
+    sa, ca, sb, cb = (np.asarray(x, np.float64) for x in arrays)
+    if not sa.shape == ca.shape == sb.shape == cb.shape:
+        raise ValueError("paired bootstrap needs sums and counts of equal shape for A and B")
+    csa, cca = cluster_sums(sa, ca, clusters)
+    csb, ccb = cluster_sums(sb, cb, clusters)
+    lo, hi = _bca((csa, cca, csb, ccb), statistic, n_resamples, confidence, seed)
+    return _ratio(sa, ca, 0), _ratio(sb, cb, 0), lo, hi
+
+
 def paired_bootstrap_difference(
     sums_a: np.ndarray,
     counts_a: np.ndarray,
@@ -244,13 +263,14 @@ def paired_bootstrap_difference(
         ``{"difference": a - b, "ci": [lo, hi], "mean_a": a, "mean_b": b}`` (floats or lists;
         the interval NaN where undefined).
     """
-    sa, ca, sb, cb = (np.asarray(x, np.float64) for x in (sums_a, counts_a, sums_b, counts_b))
-    if not sa.shape == ca.shape == sb.shape == cb.shape:
-        raise ValueError("paired bootstrap needs sums and counts of equal shape for A and B")
-    a, b = _ratio(sa, ca, 0), _ratio(sb, cb, 0)
-    csa, cca = cluster_sums(sa, ca, clusters)
-    csb, ccb = cluster_sums(sb, cb, clusters)
-    lo, hi = _bca((csa, cca, csb, ccb), _ratio_difference, n_resamples, confidence, seed)
+    a, b, lo, hi = _paired(
+        (sums_a, counts_a, sums_b, counts_b),
+        _ratio_difference,
+        n_resamples,
+        confidence,
+        seed,
+        clusters,
+    )
     return {
         "mean_a": _py(a),
         "mean_b": _py(b),
@@ -283,13 +303,14 @@ def paired_bootstrap_ratio(
     Returns:
         ``{"ratio": a / b, "ci": [lo, hi], "mean_a": a, "mean_b": b}``.
     """
-    sa, ca, sb, cb = (np.asarray(x, np.float64) for x in (sums_a, counts_a, sums_b, counts_b))
-    if not sa.shape == ca.shape == sb.shape == cb.shape:
-        raise ValueError("paired bootstrap needs sums and counts of equal shape for A and B")
-    a, b = _ratio(sa, ca, 0), _ratio(sb, cb, 0)
-    csa, cca = cluster_sums(sa, ca, clusters)
-    csb, ccb = cluster_sums(sb, cb, clusters)
-    lo, hi = _bca((csa, cca, csb, ccb), _ratio_ratio, n_resamples, confidence, seed)
+    a, b, lo, hi = _paired(
+        (sums_a, counts_a, sums_b, counts_b),
+        _ratio_ratio,
+        n_resamples,
+        confidence,
+        seed,
+        clusters,
+    )
     with np.errstate(invalid="ignore", divide="ignore"):
         r = a / b
     return {"mean_a": _py(a), "mean_b": _py(b), "ratio": _py(r), "ci": [_py(lo), _py(hi)]}

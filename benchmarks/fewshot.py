@@ -144,6 +144,7 @@ def _finetune_config() -> RunConfig:
 def run_world(
     path: Path, ks: tuple[int, ...], n_folds: int, use_folds: int, paper_epochs: int | None,
     scratch_epochs: int, seed: int = 0, fold_start: int = 0,
+    paper: tuple[str, ...] = PAPER, scratch: bool = True,
 ) -> dict:
     """Every method's per-grasp scores on every fold used of one world."""
     ds = load_dataset(path)
@@ -194,12 +195,14 @@ def run_world(
                 add(f"pretrained k={k}", q, batch)
                 cov.setdefault(f"pretrained k={k}", _Coverage(hand.n_fingers, hand.n_joints))
                 cov[f"pretrained k={k}"].add(q, std, batch)
+                if not scratch:
+                    continue
                 run = Path(tmp) / f"sc{f}_{k}"
                 timed(f"scratch k={k}", lambda sub=sub, run=run: train(
                     ds, _scratch_config(pre, scratch_epochs), run, train_grasps=sub,
                     progress=False, calibrate_std=False))
                 add(f"scratch k={k}", load_run(run, hand).predict(batch), batch)
-            for name in PAPER:
+            for name in paper:
                 run = Path(tmp) / f"{name}{f}"
                 cfg = preset(name, epochs=paper_epochs, threads=1)
                 timed(name, lambda cfg=cfg, run=run, pool=pool: train(
@@ -431,6 +434,10 @@ def main() -> None:
     ap.add_argument("--fold-start", type=int, default=0)
     ap.add_argument("--paper-epochs", type=int, default=None, help="default: the presets'")
     ap.add_argument("--scratch-epochs", type=int, default=100)
+    ap.add_argument("--paper", default=",".join(PAPER),
+                    help="the seed paper's networks trained on the pool ('none': skip them)")
+    ap.add_argument("--no-scratch", action="store_true",
+                    help="skip the from-scratch networks (only the pretrained rows)")
     ap.add_argument("--merge", type=Path, nargs="+")
     ap.add_argument("--json", type=Path, default=Path("benchmarks/results/fewshot.json"))
     ap.add_argument("--plot", type=Path, default=Path("docs/images/fewshot.png"))
@@ -461,7 +468,9 @@ def main() -> None:
     else:
         ks = tuple(int(k) for k in args.ks.split(","))
         res = run_world(args.worlds / args.world, ks, args.folds, args.use_folds,
-                        args.paper_epochs, args.scratch_epochs, fold_start=args.fold_start)
+                        args.paper_epochs, args.scratch_epochs, fold_start=args.fold_start,
+                        paper=() if args.paper == "none" else tuple(args.paper.split(",")),
+                        scratch=not args.no_scratch)
         args.part.parent.mkdir(parents=True, exist_ok=True)
         args.part.write_text(json.dumps(res) + "\n")
         print(f"wrote {args.part}")

@@ -2,27 +2,28 @@
 
 Two steps, both seeded (same data and same weights for the same seeds on the same versions):
 
-1. the corpus, every grasp its own world of the ``wide`` randomisation, in two runs (the
-   first was stopped after 700 grasps, 100 of each of its first 7 objects, when 2 shared
-   cores turned out too slow for 2,000; the second adds 25 of each of the other 13)::
+1. the corpus, every grasp its own world of the ``wide`` randomisation: 2,000 closing grasps
+   (the paper's motion, 100 of each of the 20 objects) and 300 whole grasp cycles (issue 12:
+   partial closes, holds, openings, re-closes; 15 per object)::
 
-       gripstate simulate --out out/corpus_a --randomize wide --grasps-per-object 100 \
-           --seed 9 --workers 2             # stopped at 700 grasps (7 parts written)
-       gripstate simulate --out out/corpus_b --randomize wide --grasps-per-object 25 \
-           --seed 10 --workers 2 --objects mallet,tape_measure,wooden_block,foam_block,\
-           rubiks_cube,cracker_box,rubber_ball,foam_ball,baseball,soda_can,soup_can,\
-           empty_can,mug
+       gripstate simulate --out out/corpus/wide_close --randomize wide \
+           --grasps-per-object 100 --seed 21 --workers 2
+       gripstate simulate --out out/corpus/wide_cycles --randomize wide --episodes cycles \
+           --grasps-per-object 15 --seed 22 --workers 2
+
+   (Both runs name their grasps OBJECT-N; joined here, each grasp id gets its folder's name
+   as a prefix. The network shipped before this one was trained on 700 closing grasps only.)
 
 2. this script: trains the ``pretrained`` preset (``gripstate.training.config``) on the
-   corpus's grasps (several ``--corpus`` folders are joined; their grasp ids must differ),
+   corpus's grasps (several ``--corpus`` folders are joined),
    10 % of them held out for validation, checkpoint choice and the std's calibration;
    then copies the run folder's small files into the package folder with ``corpus.json``:
    the corpus's simulator config (randomisation ranges included), seed, size, fingerprint,
    build time, and the training time.
 
-Run: python benchmarks/pretrain.py --corpus out/corpus_a --corpus-seconds 864 \
-         --corpus out/corpus_b --corpus-seconds S [--model pretrained] [--epochs N] \
-         [--run runs/pretrained] [--ship]
+Run: python benchmarks/pretrain.py --corpus out/corpus/wide_close --corpus-seconds S1 \
+         --corpus out/corpus/wide_cycles --corpus-seconds S2 [--model pretrained] \
+         [--epochs N] [--run runs/pretrained] [--ship]
 
 Without ``--ship`` only the run folder is written (for choosing between variants on
 validation data; see ``benchmarks/fewshot.py --choose``).
@@ -41,6 +42,7 @@ import pandas as pd
 
 from gripstate.dataset import load_dataset
 from gripstate.dataset.io import Dataset
+from gripstate.dataset.schema import GRASP
 from gripstate.estimators.pretrained import CORPUS_FILE, PRETRAINED_DIR
 from gripstate.provenance import versions
 from gripstate.training import preset, train
@@ -102,11 +104,20 @@ def main() -> None:
     secs = args.corpus_seconds or [None] * len(parts)
     provs = [corpus_provenance(d, c, s) for d, c, s in zip(parts, args.corpus, secs, strict=True)]
     ids = [g for d in parts for g in d.grasp_ids]
+    frames = [d.frame for d in parts]
     if len(set(ids)) != len(ids):
-        raise SystemExit("--corpus folders share grasp ids; they cannot be joined")
+        # two simulate runs name their grasps alike (OBJECT-N): prefix each with its folder's
+        # name, which must then differ, so that no two grasps merge into one sequence
+        names = [c.name for c in args.corpus]
+        if len(set(names)) != len(names):
+            raise SystemExit("--corpus folders share grasp ids and folder names; cannot join")
+        frames = [
+            f.assign(**{GRASP: c.name + "-" + f[GRASP].astype(str)})
+            for f, c in zip(frames, args.corpus, strict=True)
+        ]
     ds = parts[0]
     if len(parts) > 1:
-        frame = pd.concat([d.frame for d in parts], ignore_index=True)
+        frame = pd.concat(frames, ignore_index=True)
         meta = dataclasses.replace(
             parts[0].metadata, provenance={"generator": "benchmarks/pretrain.py", "parts": provs}
         )

@@ -1072,8 +1072,16 @@ def pretrained_shipped(res: dict[str, Any]) -> str:
         else ""
     )
     rates = sorted({p["sample_rate_hz"] for p in parts})
+    kinds: dict[str, int] = {}
+    for p in parts:
+        kind = p["config"].get("episodes", "closing")
+        kinds[kind] = kinds.get(kind, 0) + p["grasps"]
+    what = " and ".join(
+        f"{n} {'closing grasps' if k == 'closing' else 'whole grasp cycles'}"
+        for k, n in kinds.items()
+    )
     return (
-        f"corpus of {c['grasps']} grasps ({c['rows']} rows at "
+        f"corpus of {c['grasps']} grasps: {what} ({c['rows']} rows at "
         f"{'/'.join(f'{r:g}' for r in rates)} Hz; {len(objects)} objects, every grasp its own "
         f"{'/'.join(f'`{w}`' for w in worlds)} world; seed "
         f"{', '.join(str(p['seed']) for p in parts)}{stopped}), built in "

@@ -222,3 +222,44 @@ def test_training_bfloat16_autocast_trains_and_keeps_float32_weights(make_synthe
     assert all(p.dtype == torch.float32 for p in est.model.parameters())
     with pytest.raises(ValueError, match="train.precision"):
         preset("entire-hand", precision="float16")
+
+
+def _old_minibatches(eff: np.ndarray, batch_size: int, gen: torch.Generator) -> list:
+    # the loop's minibatches before length_batches existed, kept here as the reference
+    perm = torch.randperm(len(eff), generator=gen, device="cpu").numpy()
+    return [np.sort(perm[s : s + batch_size]) for s in range(0, len(eff), batch_size)]
+
+
+def test_minibatches_plain_are_the_old_random_batches_and_length_batches_pad_less():
+    from gripstate.training.config import TrainConfig
+    from gripstate.training.loop import minibatches
+
+    # 200 closing-like sequences (~200 samples) mixed with 40 cycle-like ones (~1,100)
+    rng = np.random.default_rng(0)
+    eff = np.sort(np.r_[rng.integers(150, 250, 200), rng.integers(1000, 1200, 40)])
+    plain = TrainConfig(batch_size=16)
+    sorted_ = TrainConfig(batch_size=16, length_batches=True)
+    for cfg in (plain, sorted_):  # every sequence in exactly one batch, none larger than 16
+        got = minibatches(eff, cfg, torch.Generator().manual_seed(3))
+        assert sorted(np.concatenate(got).tolist()) == list(range(len(eff)))
+        assert max(len(b) for b in got) <= 16
+    old = _old_minibatches(eff, 16, torch.Generator().manual_seed(3))
+    new = minibatches(eff, plain, torch.Generator().manual_seed(3))
+    assert all(np.array_equal(a, b) for a, b in zip(old, new, strict=True))
+
+    def padded(batches):  # the samples the recurrent pass runs: each batch to its longest
+        return sum(len(b) * int(eff[b].max()) for b in batches)
+
+    lb = minibatches(eff, sorted_, torch.Generator().manual_seed(3))
+    assert padded(lb) < 0.5 * padded(new)
+    # the batches come in a seeded random order, not shortest first
+    assert [int(eff[b].max()) for b in lb] != sorted(int(eff[b].max()) for b in lb)
+    again = minibatches(eff, sorted_, torch.Generator().manual_seed(3))
+    assert all(np.array_equal(a, b) for a, b in zip(lb, again, strict=True))
+
+
+def test_length_batches_must_be_a_bool():
+    from gripstate.training.config import TrainConfig
+
+    with pytest.raises(ValueError, match="train.length_batches: expected true or false"):
+        TrainConfig(length_batches="yes")

@@ -23,6 +23,7 @@ LOSSES = ("mse", "l1", "huber")
 PRECISIONS = ("float32", "bfloat16")
 DEVICES = ("auto", "cpu", "cuda")
 AUTO_THREADS = 1  # train.threads = 0: one torch thread, robust to other load (see TrainConfig)
+LENGTH_POOL_BATCHES = 16  # train.length_batches: batches per pool sorted by length
 
 
 @dataclass(frozen=True)
@@ -40,6 +41,12 @@ class TrainConfig:
         buckets: full batch only: the sequences are sorted by length and cut into this many
             groups, each padded only to its own longest sequence; the gradient is still the
             exact full-batch gradient. 0 = choose automatically.
+        length_batches: minibatches only (``batch_size`` > 0): each epoch the shuffled
+            sequences are taken in pools of :data:`LENGTH_POOL_BATCHES` batches, sorted by
+            length inside a pool and cut into batches, and the batches' order is shuffled, so
+            a batch is padded only to lengths like its own members' (on data that mixes
+            ~200-sample closing grasps with ~1,100-sample grasp cycles, most batches then
+            need no cycle's length). Off: uniformly random batches, padded to their longest.
         val_fraction: share of the training grasps held out for validation (whole grasps);
             the best checkpoint by validation error is kept. 0 = no validation.
         eval_every: epochs between validations.
@@ -69,6 +76,7 @@ class TrainConfig:
     loss: str = "mse"
     batch_size: int = 0
     buckets: int = 0
+    length_batches: bool = False
     val_fraction: float = 0.15
     eval_every: int = 10
     checkpoint_every: int = 50
@@ -98,6 +106,10 @@ class TrainConfig:
         positive_int("checkpoint_every")
         for name in ("batch_size", "buckets", "threads", "seed"):
             positive_int(name, allow_zero=True)
+        if not isinstance(self.length_batches, bool):
+            raise ValueError(
+                f"train.length_batches: expected true or false, got {self.length_batches!r}"
+            )
         if not self.lr > 0:
             raise ValueError(f"train.lr: expected a positive learning rate, got {self.lr}")
         for name in ("weight_decay", "grad_clip", "contact_noise"):
@@ -278,8 +290,9 @@ def _pretrained(residual: str | None) -> RunConfig:
     # analytical estimate as an input; with residual="analytical" it predicts a correction of
     # that estimate (the physics as a prior, issue 9 item 6); a variance head and an ensemble
     # of 2 give the per-joint std (calibrated on validation grasps afterwards). Trained on a
-    # domain-randomised corpus of a thousand grasps, so far fewer epochs than on 48 grasps;
-    # sizes kept small enough to train in minutes on 2 shared CPU cores.
+    # domain-randomised corpus of thousands of grasps (closing grasps and whole cycles), so
+    # far fewer epochs than on 48 grasps; minibatches grouped by length, so a closing grasp is
+    # not padded to a cycle's length; sizes kept small enough to train in minutes on 2 cores.
     net = NetworkConfig(
         layout="shared",
         cell="lstm",
@@ -292,10 +305,11 @@ def _pretrained(residual: str | None) -> RunConfig:
         ensemble=2,
     )
     tr = TrainConfig(
-        epochs=12,
+        epochs=30,
         lr=0.003,
         weight_decay=1e-5,
         batch_size=64,
+        length_batches=True,  # the corpus mixes closing grasps and 5x longer cycles
         val_fraction=0.1,
         eval_every=1,
         checkpoint_every=1,

@@ -21,9 +21,17 @@ from typing import Any
 import numpy as np
 import torch
 
-from gripstate.training.config import TrainConfig
+from gripstate.training.config import LENGTH_POOL_BATCHES, TrainConfig
 
-__all__ = ["SplitTensors", "FitState", "fit", "masked_loss", "choose_buckets", "lr_at"]
+__all__ = [
+    "SplitTensors",
+    "FitState",
+    "fit",
+    "masked_loss",
+    "choose_buckets",
+    "lr_at",
+    "minibatches",
+]
 
 
 @dataclass
@@ -423,11 +431,8 @@ def _epoch(
         total = sum(run(idx, Tb, n_total) for idx, Tb in data.buckets)
         step()
         return total
-    B = data.x.shape[0]
-    perm = torch.randperm(B, generator=gen, device="cpu").numpy()
     total = 0.0
-    for start in range(0, B, cfg.batch_size):
-        idx = np.sort(perm[start : start + cfg.batch_size])
+    for idx in minibatches(data.eff, cfg, gen):
         Tb = int(data.eff[idx].max())
         idx_t = torch.as_tensor(idx, device=data.x.device)
         n = float(data.m[idx_t, :Tb].sum())
@@ -437,6 +442,30 @@ def _epoch(
         total += run(idx_t, Tb, n) * n / n_total
         step()
     return total
+
+
+def minibatches(eff: np.ndarray, cfg: TrainConfig, gen: torch.Generator) -> list[np.ndarray]:
+    """One epoch's minibatches: sorted index arrays into the ``(B,)`` sequences.
+
+    ``eff (B,)`` samples: each sequence's length (up to its last observed target). Plain: a
+    seeded permutation cut into ``cfg.batch_size`` chunks. With ``cfg.length_batches``: the
+    permutation is cut into pools of ``LENGTH_POOL_BATCHES * batch_size``, each pool is
+    sorted by length (stable, so ties keep the permutation's order) and cut into batches,
+    and the batches are put in a second seeded random order. Every sequence is in exactly
+    one batch either way.
+    """
+    B, bs = len(eff), cfg.batch_size
+    perm = torch.randperm(B, generator=gen, device="cpu").numpy()
+    if not cfg.length_batches:
+        return [np.sort(perm[s : s + bs]) for s in range(0, B, bs)]
+    pool = LENGTH_POOL_BATCHES * bs
+    batches = []
+    for s in range(0, B, pool):
+        part = perm[s : s + pool]
+        part = part[np.argsort(eff[part], kind="stable")]
+        batches += [np.sort(part[i : i + bs]) for i in range(0, len(part), bs)]
+    order = torch.randperm(len(batches), generator=gen, device="cpu").numpy()
+    return [batches[i] for i in order]
 
 
 def optimizer_tensors(opt: torch.optim.Optimizer) -> tuple[dict[str, torch.Tensor], dict]:

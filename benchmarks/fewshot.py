@@ -276,7 +276,52 @@ def _combine(parts: list[dict]) -> dict:
     return out
 
 
-def merge(parts: list[Path], json_out: Path, plot: Path | None) -> None:
+def _unpaired(a: dict, b: dict) -> dict:
+    """A - B from two summary rows only (mean and 95 % interval each, no per-grasp scores):
+    each interval's half-width / 1.96 as its standard error, the difference's interval by the
+    normal approximation. Ignores the pairing over the same test grasps, which would only
+    narrow it, so it is conservative."""
+    se = [(r["ci"][1] - r["ci"][0]) / (2 * 1.96) for r in (a, b)]
+    d = a["mae_rad"] - b["mae_rad"]
+    h = 1.96 * float(np.hypot(*se))
+    return {"difference": d, "ci": [d - h, d + h], "mean_a": a["mae_rad"],
+            "mean_b": b["mae_rad"], "paired": False}
+
+
+def carry_baselines(doc: dict, old_path: Path) -> None:
+    """Rows that do not depend on the pretrained network (the seed paper's networks trained on
+    the pool) and the from-scratch rows, copied from an earlier fewshot.json into ``doc``
+    where ``doc`` lacks them, each marked with where it came from; the k = 12 goal against a
+    carried paper network becomes an unpaired comparison (:func:`_unpaired`)."""
+    old = json.loads(old_path.read_text())
+    src = {"file": str(old_path), "pretrained": old.get("pretrained")}
+    for name, w in doc["worlds"].items():
+        ow = old["worlds"].get(name)
+        if ow is None:
+            continue
+        m = w["summary"]["methods"]
+        carried = []
+        for key, row in ow["summary"]["methods"].items():
+            if key not in m and not key.startswith("pretrained"):
+                m[key] = {**row, "carried_from": src}
+                carried.append(key)
+        w["carried"] = carried
+        w["carried_from"] = src
+        w["carried_seconds"] = {k: v for k, v in ow["seconds"].items()
+                                if k.split(" k=")[0] in PAPER or k.startswith("scratch")}
+        for k in ("paper_epochs", "scratch_epochs"):
+            w[k] = ow[k]
+        g = w["summary"]["goals"]
+        paper = [k for k in m if k.split(" k=")[0] in PAPER and k.endswith(f"k={w['pool']}")]
+        if g.get("k12_vs_best_paper48") is None and paper and "pretrained k=12" in m:
+            best = min(paper, key=lambda k: m[k]["mae_rad"])
+            g["best_paper"] = best
+            g["k12_vs_best_paper48"] = _unpaired(m["pretrained k=12"], m[best])
+
+
+def merge(
+    parts: list[Path], json_out: Path, plot: Path | None, baselines: Path | None = None
+) -> None:
     by_world: dict[str, list[dict]] = {}
     for p in parts:
         w = json.loads(p.read_text())
@@ -294,6 +339,8 @@ def merge(parts: list[Path], json_out: Path, plot: Path | None) -> None:
                                 "summary": summarise(w)} for w in worlds},
         "versions": versions(),
     }
+    if baselines is not None:
+        carry_baselines(doc, baselines)
     json_out.parent.mkdir(parents=True, exist_ok=True)
     json_out.write_text(json.dumps(doc, indent=1) + "\n")
     print(f"wrote {json_out}")
@@ -363,15 +410,24 @@ def table(json_path: Path) -> str:
         for key in order:
             meth, _, k = key.partition(" k=")
             v = m[key]
-            lines.append(f"| {meth} | {k or '-'} | {v['mae_rad']:.3f} | "
+            mark = " (carried)" if "carried_from" in v else ""
+            lines.append(f"| {meth}{mark} | {k or '-'} | {v['mae_rad']:.3f} | "
                          f"{v['ci'][0]:.3f}-{v['ci'][1]:.3f} |")
+        if w.get("carried"):
+            fp = (w["carried_from"].get("pretrained") or {}).get("corpus_fingerprint")
+            lines.append(f"\n(carried): copied from the run before this one "
+                         f"(`{w['carried_from']['file']}`, pretrained corpus {fp}): the "
+                         "paper networks' rows do not depend on the shipped network; the "
+                         "from-scratch rows used the previous network's shape (and the old "
+                         "`cmax` rule), not its weights")
         g = w["summary"]["goals"]
         for gk, label in (("k0_vs_analytical", "pretrained k=0 minus analytical"),
                           ("k12_vs_best_paper48", f"pretrained k=12 minus {g.get('best_paper')}")):
             d = g.get(gk)
             if d:
+                how = "" if d.get("paired", True) else " (unpaired, from the two intervals)"
                 lines.append(f"\n{label}: {d['difference']:+.3f} rad "
-                             f"[{d['ci'][0]:+.3f}, {d['ci'][1]:+.3f}]")
+                             f"[{d['ci'][0]:+.3f}, {d['ci'][1]:+.3f}]{how}")
         for ck in ("pretrained k=0", "pretrained k=12", "pretrained k=48"):
             c = w["coverage"].get(ck)
             if c:
@@ -439,6 +495,11 @@ def main() -> None:
     ap.add_argument("--no-scratch", action="store_true",
                     help="skip the from-scratch networks (only the pretrained rows)")
     ap.add_argument("--merge", type=Path, nargs="+")
+    ap.add_argument(
+        "--baselines", type=Path,
+        help="with --merge: an earlier fewshot.json whose paper-network and from-scratch rows "
+        "fill in the rows these parts skipped (--paper none, --no-scratch), marked as carried",
+    )
     ap.add_argument("--json", type=Path, default=Path("benchmarks/results/fewshot.json"))
     ap.add_argument("--plot", type=Path, default=Path("docs/images/fewshot.png"))
     ap.add_argument("--table", type=Path)
@@ -464,7 +525,7 @@ def main() -> None:
         args.choose_json.write_text(json.dumps({**res, "versions": versions()}, indent=1) + "\n")
         print(res["best"])
     elif args.merge:
-        merge(args.merge, args.json, args.plot)
+        merge(args.merge, args.json, args.plot, args.baselines)
     else:
         ks = tuple(int(k) for k in args.ks.split(","))
         res = run_world(args.worlds / args.world, ks, args.folds, args.use_folds,

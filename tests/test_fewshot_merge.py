@@ -1,0 +1,105 @@
+"""benchmarks/fewshot.py --merge --baselines: rows carried from an earlier run, and the
+unpaired goal comparison they need."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _fewshot():
+    if str(ROOT / "benchmarks") not in sys.path:
+        sys.path.append(str(ROOT / "benchmarks"))
+    spec = importlib.util.spec_from_file_location("fewshot", ROOT / "benchmarks/fewshot.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _row(mae: float, half: float) -> dict:
+    return {"mae_rad": mae, "ci": [mae - half, mae + half], "fold_means": [mae], "test_grasps": 60}
+
+
+def test_unpaired_difference_combines_the_two_intervals():
+    fs = _fewshot()
+    d = fs._unpaired(_row(0.10, 0.0196), _row(0.13, 0.0392))
+    assert d["difference"] == pytest.approx(-0.03) and d["paired"] is False
+    # standard errors 0.01 and 0.02: half-width 1.96 * sqrt(0.01^2 + 0.02^2)
+    h = 1.96 * (0.01**2 + 0.02**2) ** 0.5
+    assert d["ci"] == pytest.approx([-0.03 - h, -0.03 + h])
+
+
+def test_carry_baselines_fills_only_missing_rows_and_marks_them(tmp_path):
+    fs = _fewshot()
+    old = {
+        "pretrained": {"corpus_fingerprint": "old", "corpus_grasps": 700},
+        "worlds": {
+            "w": {
+                "paper_epochs": 100,
+                "scratch_epochs": 60,
+                "seconds": {"equal-finger": 10.0, "scratch k=12": 2.0, "finetune k=12": 1.0},
+                "summary": {
+                    "methods": {
+                        "analytical": _row(0.30, 0.02),
+                        "pretrained k=12": _row(0.50, 0.02),  # the old network: never carried
+                        "equal-finger k=48": _row(0.12, 0.02),
+                        "entire-hand k=48": _row(0.14, 0.02),
+                        "scratch k=12": _row(0.16, 0.02),
+                    },
+                    "goals": {},
+                },
+            }
+        },
+    }
+    path = tmp_path / "old.json"
+    path.write_text(json.dumps(old))
+    new_methods = {"analytical": _row(0.30, 0.02), "pretrained k=12": _row(0.10, 0.01)}
+    doc = {
+        "worlds": {
+            "w": {
+                "pool": 48,
+                "paper_epochs": None,
+                "scratch_epochs": 60,
+                "summary": {
+                    "methods": new_methods,
+                    "goals": {"k0_vs_analytical": None, "k12_vs_best_paper48": None},
+                },
+            }
+        }
+    }
+    fs.carry_baselines(doc, path)
+    w = doc["worlds"]["w"]
+    m = w["summary"]["methods"]
+    assert sorted(w["carried"]) == ["entire-hand k=48", "equal-finger k=48", "scratch k=12"]
+    assert m["pretrained k=12"]["mae_rad"] == 0.10 and "carried_from" not in m["analytical"]
+    assert m["equal-finger k=48"]["carried_from"]["pretrained"]["corpus_fingerprint"] == "old"
+    assert w["paper_epochs"] == 100 and "finetune k=12" not in w["carried_seconds"]
+    g = w["summary"]["goals"]
+    assert g["best_paper"] == "equal-finger k=48"
+    assert g["k12_vs_best_paper48"]["paired"] is False
+    assert g["k12_vs_best_paper48"]["difference"] == pytest.approx(0.10 - 0.12)
+    (tmp_path / "new.json").write_text(
+        json.dumps(
+            {
+                **doc,
+                "worlds": {
+                    "w": {
+                        **w,
+                        "folds_used": 5,
+                        "folds": 5,
+                        "finetune": {"epochs": 40},
+                        "coverage": {},
+                    }
+                },
+            }
+        )
+    )
+    out = fs.table(tmp_path / "new.json")
+    assert "| equal-finger (carried) | 48 |" in out and "| pretrained | 12 | 0.100 |" in out
+    assert "(unpaired, from the two intervals)" in out and "pretrained corpus old" in out

@@ -167,3 +167,41 @@ def test_development_worlds_are_valid_experiment_configs(world):
     path = Path(__file__).parents[2] / "benchmarks" / "worlds" / "dev" / f"{world}.json"
     cfg = ExperimentConfig.from_dict(json.loads(path.read_text()))
     assert cfg != ExperimentConfig() and cfg.seed != 0 and cfg.n_grasps == 60
+
+
+def test_a_physics_blow_up_is_simulated_again_with_a_redrawn_object(monkeypatch):
+    """A grasp whose recorded angles leave the limits (a contact blow-up, found at 2,000
+    `wide` grasps: one sample of B1 at -0.216 rad) is redrawn from its own seeded stream,
+    counted in its record, and the same plan gives the same redrawn grasp again."""
+    import gripstate.sim.experiment as ex
+
+    cfg = ExperimentConfig(objects=("soda_can",), grasps_per_object=1, seed=7)
+    plan = ex.plan_grasps(cfg)[0]
+    clean = ex.simulate_grasp(cfg, ROBOTIQ_3F, plan)
+    assert "physics_redraws" not in clean.info
+    real = ex.camera_ground_truth
+    calls = []
+
+    def blow_up_first(truth_t, truth_q, t, camera, rng):
+        q, cam = real(truth_t, truth_q, t, camera, rng)
+        calls.append(1)
+        if len(calls) % 2 == 1:  # every first simulation of a grasp blows up at sample 3
+            q = q.copy()
+            q[3, 1, 0] = -0.216 - 0.1
+        return q, cam
+
+    monkeypatch.setattr(ex, "camera_ground_truth", blow_up_first)
+    redone = ex.simulate_grasp(cfg, ROBOTIQ_3F, plan)
+    assert redone.info["physics_redraws"] == 1
+    assert redone.info["physics_failure"] == "B1 = -0.316 rad at sample 3"
+    assert redone.info["object"] != clean.info["object"]  # another draw of the same object
+    again = ex.simulate_grasp(cfg, ROBOTIQ_3F, plan)
+    assert again.info == redone.info and np.array_equal(again.arrays["q"], redone.arrays["q"])
+
+    def always(truth_t, truth_q, t, camera, rng):
+        q, cam = real(truth_t, truth_q, t, camera, rng)
+        return np.full_like(q, 9.0), cam
+
+    monkeypatch.setattr(ex, "camera_ground_truth", always)
+    with pytest.raises(ex.SimulationError, match="grasp soda_can-1: the joint angles left"):
+        ex.simulate_grasp(cfg, ROBOTIQ_3F, plan)

@@ -9,7 +9,10 @@ dataset folder as it goes (:mod:`.corpus`) and can resume it.
 
 Randomness: one seed drives everything. The hand's own variations (per-finger transmission,
 per-sensor gains) are drawn from ``[seed, 0]``; grasp ``i``'s object from ``[seed, 1, i]`` (a
-placement that cannot be made is redrawn from ``[seed, 1, i, k]``, k = 1, 2, ...) and its
+placement that cannot be made is redrawn from ``[seed, 1, i, k]``, k = 1, 2, ...; a grasp
+whose recorded joint angles leave the hand's limits by more than the dataset format allows, a
+contact blow-up of the physics, is simulated again with its object redrawn from
+``[seed, 4, i, r]``, r = 1, 2, ..., and counted in its record) and its
 sensor and camera noise from ``[seed, 2, i]``; with domain randomisation (``randomize``) grasp
 ``i``'s own hand, sensor law, motion and camera from ``[seed, 3, i]`` (:mod:`.randomize`).
 Grasps are independent, so the dataset does not depend on the executor or its workers.
@@ -27,7 +30,14 @@ import pandas as pd
 
 from gripstate.config import config_from_dict
 from gripstate.dataset.io import Dataset, check_replaceable, write_dataset
-from gripstate.dataset.schema import GRASP, OBJECT, PHASE, TIME, DatasetMetadata
+from gripstate.dataset.schema import (
+    GRASP,
+    JOINT_LIMIT_MARGIN_RAD,
+    OBJECT,
+    PHASE,
+    TIME,
+    DatasetMetadata,
+)
 from gripstate.hand import ROBOTIQ_3F, Hand
 from gripstate.sim.episodes import EPISODE_KINDS
 from gripstate.sim.grasp import (
@@ -63,6 +73,7 @@ __all__ = [
     "draw_object",
     "place_object",
     "simulate_grasp",
+    "SimulationError",
     "provenance",
     "simulate",
     "simulate_to",
@@ -71,6 +82,12 @@ __all__ = [
 
 GENERATOR = "gripstate.sim"
 MAX_PLACEMENT_REDRAWS = 50
+MAX_PHYSICS_REDRAWS = 5  # grasps simulated again after a physics blow-up (see the docstring)
+
+
+class SimulationError(ValueError):
+    """A grasp the physics could not simulate within the hand's limits, even redrawn (a
+    ValueError, so the command line reports it in one line with exit status 2)."""
 
 
 @dataclass(frozen=True)
@@ -207,13 +224,23 @@ def hand_variations(config: ExperimentConfig, hand: Hand) -> tuple[ModelParams, 
 
 
 def draw_object(
-    config: ExperimentConfig, hand: Hand, name: str, index: int, attempt: int = 0
+    config: ExperimentConfig,
+    hand: Hand,
+    name: str,
+    index: int,
+    attempt: int = 0,
+    redraw: int = 0,
 ) -> ObjectInstance:
     """Grasp ``index``'s object, drawn from ``[seed, 1, index]``.
 
-    Redraw ``attempt`` = k > 0 (a placement that could not be made) uses ``[seed, 1, index, k]``.
+    Redraw ``attempt`` = k > 0 (a placement that could not be made) uses ``[seed, 1, index, k]``;
+    ``redraw`` = r > 0 (the grasp is simulated again after a physics blow-up) uses
+    ``[seed, 4, index, r]``, and ``[seed, 4, index, r, k]`` for its placement redraws.
     """
-    key = [config.seed, 1, index] if attempt == 0 else [config.seed, 1, index, attempt]
+    if redraw:
+        key = [config.seed, 4, index, redraw] + ([attempt] if attempt else [])
+    else:
+        key = [config.seed, 1, index] if attempt == 0 else [config.seed, 1, index, attempt]
     return sample_object(
         get_object(name),
         np.random.default_rng(key),
@@ -262,17 +289,18 @@ class GraspResult:
 
 
 def place_object(
-    config: ExperimentConfig, hand: Hand, plan: GraspPlan
+    config: ExperimentConfig, hand: Hand, plan: GraspPlan, redraw: int = 0
 ) -> tuple[ObjectInstance, Any, int]:
     """Place the plan's object clear of the open hand, redrawing it if it cannot be.
 
+    ``redraw`` > 0: the object of the grasp's r-th physics redraw (:func:`draw_object`).
     Returns the placed object, its compiled scene and the number of redraws. Raises
     ``PlacementError`` naming the object after ``MAX_PLACEMENT_REDRAWS`` redraws.
     """
     w, obj = plan.world, plan.obj
     for attempt in range(MAX_PLACEMENT_REDRAWS + 1):
-        if attempt:
-            obj = draw_object(config, hand, plan.obj.name, plan.index, attempt)
+        if attempt or redraw:
+            obj = draw_object(config, hand, plan.obj.name, plan.index, attempt, redraw)
         try:
             placed, model = place_clear(hand, w.mp, obj, w.fixed, w.physics.hand_height_m)
             return placed, model, attempt
@@ -284,25 +312,55 @@ def place_object(
     )
 
 
-def simulate_grasp(config: ExperimentConfig, hand: Hand, plan: GraspPlan) -> GraspResult:
-    """Simulate one planned grasp (pure: the same plan gives the same result anywhere)."""
-    w = plan.world
-    obj, model, redraws = place_object(config, hand, plan)
-    if config.episodes == "cycles":  # whole grasp cycles (issue 12); closing is unchanged
-        from gripstate.sim.episodes import plan_episode, run_episode
+def _outside_limits(hand: Hand, q: np.ndarray) -> str | None:
+    """The first joint whose ``q (T, F, J)`` rad leaves its limits by more than the dataset
+    format's margin (``JOINT_LIMIT_MARGIN_RAD``), as ``"B1 = -0.216 rad at sample 64"``."""
+    m = JOINT_LIMIT_MARGIN_RAD
+    for fi, finger in enumerate(hand.fingers):
+        for ji, j in enumerate(finger.joints):
+            v = q[:, fi, ji]
+            bad = np.flatnonzero(np.isfinite(v) & ((v < j.lower_rad - m) | (v > j.upper_rad + m)))
+            if bad.size:
+                return f"{finger.name}{j.name} = {v[bad[0]]:.3f} rad at sample {bad[0]}"
+    return None
 
-        script = plan_episode(
-            np.random.default_rng([config.seed, 3, plan.index]),
-            hand,
-            w.physics,
-            free_object=not w.fixed,
-        )
-        rec = run_episode(hand, w.mp, w.physics, obj, script, fixed=w.fixed, model=model)
+
+def simulate_grasp(config: ExperimentConfig, hand: Hand, plan: GraspPlan) -> GraspResult:
+    """Simulate one planned grasp (pure: the same plan gives the same result anywhere).
+
+    A grasp whose recorded joint angles leave the hand's limits beyond the dataset format's
+    margin (a contact blow-up: one frame of the object pushed through a finger) is simulated
+    again with a redrawn object, up to ``MAX_PHYSICS_REDRAWS`` times; its record counts the
+    redraws and names the first failure. Raises ``SimulationError`` after that.
+    """
+    w = plan.world
+    failures: list[str] = []
+    for redraw in range(MAX_PHYSICS_REDRAWS + 1):
+        obj, model, redraws = place_object(config, hand, plan, redraw)
+        if config.episodes == "cycles":  # whole grasp cycles (issue 12); closing is unchanged
+            from gripstate.sim.episodes import plan_episode, run_episode
+
+            script = plan_episode(
+                np.random.default_rng([config.seed, 3, plan.index]),
+                hand,
+                w.physics,
+                free_object=not w.fixed,
+            )
+            rec = run_episode(hand, w.mp, w.physics, obj, script, fixed=w.fixed, model=model)
+        else:
+            rec = run_grasp(hand, w.mp, w.physics, obj, fixed=w.fixed, model=model)
+        rng = np.random.default_rng([config.seed, 2, plan.index])
+        c = taxel_readings(rec.force, w.gains, w.taxel, rng)
+        q, cam = camera_ground_truth(rec.truth_t, rec.truth_q, rec.t, w.camera, rng)
+        bad = _outside_limits(hand, q)
+        if bad is None:
+            break
+        failures.append(bad)
     else:
-        rec = run_grasp(hand, w.mp, w.physics, obj, fixed=w.fixed, model=model)
-    rng = np.random.default_rng([config.seed, 2, plan.index])
-    c = taxel_readings(rec.force, w.gains, w.taxel, rng)
-    q, cam = camera_ground_truth(rec.truth_t, rec.truth_q, rec.t, w.camera, rng)
+        raise SimulationError(
+            f"grasp {plan.grasp_id}: the joint angles left the hand's limits in "
+            f"{MAX_PHYSICS_REDRAWS + 1} simulations with redrawn objects (first: {failures[0]})"
+        )
     info = {
         "grasp": plan.grasp_id,
         "object": obj.to_dict(),
@@ -312,6 +370,9 @@ def simulate_grasp(config: ExperimentConfig, hand: Hand, plan: GraspPlan) -> Gra
     }
     if redraws:
         info["placement_redraws"] = redraws
+    if failures:
+        info["physics_redraws"] = len(failures)
+        info["physics_failure"] = failures[0]
     if w.randomized:
         info["world"] = w.record()
     arrays = {"t": rec.t, "g": rec.g, "c": c, "q": q}
@@ -390,6 +451,7 @@ def provenance(
             "objects_moved_fraction": float(np.mean(moved)) if infos else 0.0,
             "mujoco_warnings": int(sum(i["mujoco_warnings"] for i in infos)),
             "placement_redraws": int(sum(i.get("placement_redraws", 0) for i in infos)),
+            "physics_redraws": int(sum(i.get("physics_redraws", 0) for i in infos)),
         },
         "versions": versions(("gripstate", "numpy", "pandas", "pyarrow", "mujoco")),
     }

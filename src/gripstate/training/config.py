@@ -305,7 +305,7 @@ def _pretrained(residual: str | None) -> RunConfig:
         ensemble=2,
     )
     tr = TrainConfig(
-        epochs=30,
+        epochs=20,
         lr=0.003,
         weight_decay=1e-5,
         batch_size=64,

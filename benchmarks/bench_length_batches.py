@@ -21,11 +21,10 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import torch
+from _corpus import join_corpora
 from _meta import run_meta, write_json
 
-from gripstate.dataset import load_dataset
 from gripstate.dataset.io import Dataset
 from gripstate.dataset.schema import GRASP
 from gripstate.training import preset
@@ -34,16 +33,11 @@ from gripstate.training.train import prepare
 
 
 def joined(folders: list[Path], n: int | None, seed: int = 0) -> Dataset:
-    """The folders' grasps as one dataset (ids prefixed by folder), ``n`` of them at random."""
-    parts = [load_dataset(f) for f in folders]
-    frames = [
-        d.frame.assign(**{GRASP: f.name + "-" + d.frame[GRASP].astype(str)})
-        for d, f in zip(parts, folders, strict=True)
-    ]
-    ds = Dataset(pd.concat(frames, ignore_index=True), parts[0].metadata, "joined")
+    """The folders' grasps joined as pretrain.py joins them, ``n`` of them at random."""
+    ds, _ = join_corpora(folders)
     if n is not None and n < len(ds.grasp_ids):
         keep = set(np.random.default_rng(seed).choice(sorted(ds.grasp_ids), n, replace=False))
-        ds = Dataset(ds.frame[ds.frame[GRASP].isin(keep)], ds.metadata, "joined")
+        ds = Dataset(ds.frame[ds.frame[GRASP].isin(keep)], ds.metadata, ds.source)
     return ds
 
 

@@ -38,11 +38,9 @@ import shutil
 import time
 from pathlib import Path
 
-import pandas as pd
+from _corpus import join_corpora
 
-from gripstate.dataset import load_dataset
 from gripstate.dataset.io import Dataset
-from gripstate.dataset.schema import GRASP
 from gripstate.estimators.pretrained import CORPUS_FILE, PRETRAINED_DIR
 from gripstate.provenance import versions
 from gripstate.training import preset, train
@@ -100,28 +98,17 @@ def main() -> None:
     )
     args = ap.parse_args()
 
-    parts = [load_dataset(c) for c in args.corpus]
+    ds, parts = join_corpora(args.corpus)
     secs = args.corpus_seconds or [None] * len(parts)
     provs = [corpus_provenance(d, c, s) for d, c, s in zip(parts, args.corpus, secs, strict=True)]
-    ids = [g for d in parts for g in d.grasp_ids]
-    frames = [d.frame for d in parts]
-    if len(set(ids)) != len(ids):
-        # two simulate runs name their grasps alike (OBJECT-N): prefix each with its folder's
-        # name, which must then differ, so that no two grasps merge into one sequence
-        names = [c.name for c in args.corpus]
-        if len(set(names)) != len(names):
-            raise SystemExit("--corpus folders share grasp ids and folder names; cannot join")
-        frames = [
-            f.assign(**{GRASP: c.name + "-" + f[GRASP].astype(str)})
-            for f, c in zip(frames, args.corpus, strict=True)
-        ]
-    ds = parts[0]
     if len(parts) > 1:
-        frame = pd.concat(frames, ignore_index=True)
-        meta = dataclasses.replace(
-            parts[0].metadata, provenance={"generator": "benchmarks/pretrain.py", "parts": provs}
+        ds = Dataset(
+            ds.frame,
+            dataclasses.replace(
+                ds.metadata, provenance={"generator": "benchmarks/pretrain.py", "parts": provs}
+            ),
+            ds.source,
         )
-        ds = Dataset(frame, meta, "+".join(str(c) for c in args.corpus))
     cfg = preset(args.model, epochs=args.epochs, threads=args.threads)
     run = args.run or Path("runs") / args.model
     print(f"training {cfg.name} on {len(ds.grasp_ids)} grasps of {ds.source}", flush=True)

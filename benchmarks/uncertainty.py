@@ -16,7 +16,8 @@ No training here, only predictions of the shipped network (``load_estimator("pre
    per joint fitted on the corpus's validation grasps. The held-out worlds' numbers are
    reported, never used to choose.
 
-Run: python benchmarks/uncertainty.py --corpus out/corpus_a --default out/default \\
+Run: python benchmarks/uncertainty.py --corpus out/corpus/wide_close \\
+         --corpus out/corpus/wide_cycles --default out/default \\
          --worlds out/heldout --json benchmarks/results/uncertainty.json \\
          --plot docs/images/reliability.png
 """
@@ -28,6 +29,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+from _corpus import join_corpora
 
 from gripstate.dataset import load_dataset, split_grasps
 from gripstate.estimators import AnalyticalEstimator, load_estimator
@@ -132,7 +134,10 @@ def table(path: Path) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--table", type=Path, help="print the docs tables of this metrics file")
-    ap.add_argument("--corpus", type=Path, default=Path("out/corpus_a"))
+    ap.add_argument(
+        "--corpus", type=Path, action="append", required=False,
+        help="the pretraining corpus's folders, as given to pretrain.py (repeat)",
+    )
     ap.add_argument("--default", type=Path, default=Path("out/default"))
     ap.add_argument("--worlds", type=Path, default=Path("out/heldout"))
     ap.add_argument("--json", type=Path, default=Path("benchmarks/results/uncertainty.json"))
@@ -163,7 +168,9 @@ def main() -> None:
     ana = AnalyticalEstimator(hand)
     joint_names = [c.removeprefix("q_") for c in hand.q_columns]
     # the analytical std: one constant per joint, fitted on the corpus's validation grasps
-    corpus = load_dataset(args.corpus)
+    if not args.corpus:
+        raise SystemExit("--corpus: the pretraining corpus's folders, as given to pretrain.py")
+    corpus, _ = join_corpora(args.corpus)
     val = json.loads((PRETRAINED_DIR / "split.json").read_text())["validation"]
     vb = corpus.batch(val)
     s_ana = fit_std_scale(_truth(vb), ana.predict(vb), np.ones(vb.q.shape))  # (F, J) rad

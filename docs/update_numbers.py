@@ -1093,6 +1093,23 @@ def pretrained_shipped(res: dict[str, Any]) -> str:
     )
 
 
+def fewshot_choose(res: dict[str, Any]) -> str:
+    """benchmarks/results/fewshot_choose.json (``fewshot.py --choose``): the fine-tuning
+    schedule chosen on a development world's validation grasps, and what it scored there."""
+    best = res["best"]
+    ks = sorted({int(k.split("k=")[1]) for k in res["curves"]})
+    lrs = sorted({float(k.split()[0].split("=")[1]) for k in res["curves"]})
+    mean = sum(res["curves"][f"lr={best['lr']} k={k}"][str(best["epochs"])] for k in ks) / len(ks)
+    return (
+        f"on {Path(res['dev']).name} (the default simulated world, a development world), "
+        f"fine-tuning on k = {' and '.join(map(str, ks))} labelled grasps with learning rates "
+        f"{', '.join(f'{x:g}' for x in lrs)}, scored every 10 epochs on "
+        f"{res['validation_grasps']} other grasps: lr {best['lr']:g} for {best['epochs']} "
+        f"epochs is best (mean validation MAE {mean:.3f} rad; the network without fine-tuning "
+        f"{res['k0_mae_rad']:.3f} rad)"
+    )
+
+
 RENDERERS: dict[str, tuple[str, Callable[[dict[str, Any]], str]]] = {
     "bench.analytical": ("bench_analytical", analytical_summary),
     "bench.sim": ("bench_sim", sim_summary),
@@ -1106,6 +1123,7 @@ RENDERERS: dict[str, tuple[str, Callable[[dict[str, Any]], str]]] = {
     "bench.sim.detail": ("bench_sim", sim_detail),
     "bench.corpus.detail": ("benchmarks/results/corpus", corpus_detail),
     "pretrained.shipped": (f"{PRETRAINED}/corpus", pretrained_shipped),
+    "fewshot.choose": ("benchmarks/results/fewshot_choose", fewshot_choose),
     "sim.free_closing": ("sim_characterisation", sim_free_closing),
     "sim.free_pose": ("sim_characterisation", sim_free_pose),
     "sim.dataset": ("sim_characterisation", sim_dataset),

@@ -1,0 +1,48 @@
+"""Several ``gripstate simulate`` folders joined into one pretraining corpus.
+
+``benchmarks/pretrain.py`` trains on the join and the shipped ``split.json`` names grasps by
+their joined ids, so every script that reads the corpus back (``uncertainty.py``,
+``bench_length_batches.py``) joins it the same way here. Importable as ``_corpus`` from the
+scripts beside it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pandas as pd
+
+from gripstate.dataset import load_dataset
+from gripstate.dataset.io import Dataset
+from gripstate.dataset.schema import GRASP
+
+
+def join_corpora(folders: list[Path]) -> tuple[Dataset, list[Dataset]]:
+    """The folders' grasps as one dataset, and each folder's own dataset.
+
+    Two simulate runs name their grasps alike (``OBJECT-N``): when any id occurs in more
+    than one folder, every grasp id is prefixed with its folder's name (``wide_close-mug-3``),
+    which must then differ. One folder is returned as it is. The joined metadata is the first
+    folder's, with the provenance replaced by ``{"generator": "benchmarks/_corpus.py",
+    "parts": [folder names]}`` (callers that ship a corpus record the parts in full).
+    """
+    parts = [load_dataset(f) for f in folders]
+    if len(parts) == 1:
+        return parts[0], parts
+    ids = [g for d in parts for g in d.grasp_ids]
+    frames = [d.frame for d in parts]
+    if len(set(ids)) != len(ids):
+        names = [f.name for f in folders]
+        if len(set(names)) != len(names):
+            raise SystemExit("corpus folders share grasp ids and folder names; cannot join")
+        frames = [
+            fr.assign(**{GRASP: f.name + "-" + fr[GRASP].astype(str)})
+            for fr, f in zip(frames, folders, strict=True)
+        ]
+    meta = dataclasses.replace(
+        parts[0].metadata,
+        provenance={"generator": "benchmarks/_corpus.py", "parts": [f.name for f in folders]},
+    )
+    joined = Dataset(pd.concat(frames, ignore_index=True), meta, "+".join(map(str, folders)))
+    return joined, parts

@@ -89,7 +89,11 @@ def main() -> None:
     d = Path(sys.argv[1] if len(sys.argv) > 1 else "docs/results/cycles")
     for name, title in [
         ("eval_cycles_grasp_split.json", "Cycles, grasp split"),
-        ("eval_cycles_object_split.json", "Cycles, object split (unseen objects)"),
+        (
+            "eval_cycles_object_split_300_epochs.json",
+            "Cycles, object split (unseen objects), the presets' epochs as on the grasp split",
+        ),
+        ("eval_cycles_object_split.json", "Cycles, object split (unseen objects), 80 epochs"),
         (
             "eval_cycles_heldout_stiff.json",
             "Cycles of the held-out world mechanism_stiff_linkage (networks trained on the "
@@ -106,7 +110,8 @@ def main() -> None:
         ("goal_grasp_split_300_epochs.json", "Goals, grasp split, the preset's 300 epochs"),
         ("goal_grasp_split.json", "Goals, grasp split, 80 epochs"),
         ("goal_grasp_split_old_cmax.json", "Goals, grasp split, 80 epochs, cmax before 4a84fa2"),
-        ("goal_object_split.json", "Goals, object split"),
+        ("goal_object_split_300_epochs.json", "Goals, object split, the preset's 300 epochs"),
+        ("goal_object_split.json", "Goals, object split, 80 epochs"),
     ]:
         if (d / name).exists():
             goal_table(d / name, title)

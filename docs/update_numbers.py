@@ -724,7 +724,8 @@ def cycles_summary(res: dict[str, dict[str, Any]]) -> str:
     of the analytical model on the grasp split, the closing-only network's opening error, the
     1.2x goal on both splits (point ratios, and whether the intervals' upper ends are below),
     and the held-out world's per-phase errors."""
-    m, o = res["eval_cycles_grasp_split"], res["goal_object_split"]
+    m = res["eval_cycles_grasp_split"]
+    o = res.get("goal_object_split_300_epochs") or res["goal_object_split"]
     g = res["goal_grasp_split_300_epochs"]
     ep = m["estimators"]["gripstate"]["description"]["training"]["config"]["train"]["epochs"]
     if ep != g["epochs"]["cycles"]:
@@ -770,6 +771,13 @@ def cycles_summary(res: dict[str, dict[str, Any]]) -> str:
             f"has {_phase_maes(held, 'gripstate')}° and the analytical model "
             f"{_phase_maes(held, 'analytical')}°"
         )
+    if "pretrained" in m["phases"]["estimators"]:
+        text += (
+            ". The shipped pretrained network (its corpus has cycles; no label from these "
+            f"worlds) has {_phase_maes(m, 'pretrained')}° on the grasp split's test cycles"
+        )
+        if held is not None and "pretrained" in held["phases"]["estimators"]:
+            text += f" and {_phase_maes(held, 'pretrained')}° on the held-out world's"
     return text
 
 

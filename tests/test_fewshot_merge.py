@@ -103,3 +103,11 @@ def test_carry_baselines_fills_only_missing_rows_and_marks_them(tmp_path):
     out = fs.table(tmp_path / "new.json")
     assert "| equal-finger (carried) | 48 |" in out and "| pretrained | 12 | 0.100 |" in out
     assert "(unpaired, from the two intervals)" in out and "pretrained corpus old" in out
+
+
+def test_the_finetune_preset_holds_the_schedule_chosen_on_validation():
+    from gripstate.training import preset
+
+    chosen = json.loads((ROOT / "benchmarks/results/fewshot_choose.json").read_text())["best"]
+    tr = preset("finetune").train
+    assert (tr.lr, tr.epochs) == (chosen["lr"], chosen["epochs"])

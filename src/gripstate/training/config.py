@@ -323,18 +323,19 @@ def _pretrained(residual: str | None) -> RunConfig:
 
 def _finetune() -> RunConfig:
     # Fine-tuning a pretrained network on a few labelled grasps (gripstate train --init):
-    # the network comes from the initial run; this is the schedule. It is a first guess (Adam
-    # at a third of the pretraining rate, 40 epochs), NOT yet chosen on validation data:
-    # `python benchmarks/fewshot.py --choose out/default` does that on the default world (a
-    # development world, never a held-out one) and did not finish on the shared machine. No
+    # the network comes from the initial run; this is the schedule. Its learning rate and
+    # epochs were chosen on validation data by `python benchmarks/fewshot.py --choose
+    # out/default` (the default world, a development world, never a held-out one; k = 3 and 12
+    # labelled grasps, lr 3e-4 / 1e-3 / 3e-3, scored every 10 epochs on 36 other grasps:
+    # benchmarks/results/fewshot_choose.json, which a test holds this preset to). No
     # validation split: with 3..48 grasps a held-back grasp is worth more as training data, so
     # the number of epochs is fixed, and the std keeps the initial network's calibration.
     return RunConfig(
         name="finetuned",
         network=_pretrained("analytical").network,
         train=TrainConfig(
-            epochs=40,
-            lr=0.001,
+            epochs=20,
+            lr=0.0003,
             weight_decay=1e-5,
             batch_size=8,
             val_fraction=0.0,

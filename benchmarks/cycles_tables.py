@@ -91,7 +91,8 @@ def main() -> None:
         ("eval_cycles_grasp_split.json", "Cycles, grasp split"),
         (
             "eval_cycles_object_split_300_epochs.json",
-            "Cycles, object split (unseen objects), the presets' epochs as on the grasp split",
+            "Cycles, object split (unseen objects), gripstate at its preset's 300 epochs, the "
+            "paper's networks at 150 (as on the grasp split)",
         ),
         ("eval_cycles_object_split.json", "Cycles, object split (unseen objects), 80 epochs"),
         (

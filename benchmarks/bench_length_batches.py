@@ -5,8 +5,9 @@ The ``pretrained`` preset trains on closing grasps (~200 samples) and whole gras
 recurrent pass over a cycle's length. ``train.length_batches`` sorts each pool of 16 batches by
 length first (:func:`gripstate.training.loop.minibatches`). This times one training epoch of
 the preset's network each way, alternating A, B, A, B on the same tensors so that both see the
-same machine, and prints the ratio of the medians, with the padded samples each way (the
-recurrent steps the epoch runs, summed over batches).
+same machine, quiet and then beside a CPU-burning process on the other core, and prints the
+ratio of the medians, with the padded samples each way (the recurrent steps the epoch runs,
+summed over batches).
 
 Run: python benchmarks/bench_length_batches.py CORPUS [CORPUS ...] [--grasps N] [--repeats 3]
          [--json benchmarks/results/length_batches.json]
@@ -17,6 +18,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import statistics
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -64,30 +67,43 @@ def main() -> None:
     for name, cfg in cfgs.items():
         bs = minibatches(fit_t.eff, cfg, torch.Generator().manual_seed(0))
         padded[name] = int(sum(len(b) * int(fit_t.eff[b].max()) for b in bs))
-    seconds: dict[str, list[float]] = {k: [] for k in cfgs}
     gen = torch.Generator().manual_seed(0)
-    for r in range(args.repeats):
-        for name, cfg in cfgs.items():
-            t = time.perf_counter()
-            _epoch(est.model, opt, fit_t, cfg, fit_t.n_targets, aug, gen)
-            seconds[name].append(time.perf_counter() - t)
-            print(f"repeat {r + 1}: {name} {seconds[name][-1]:.1f} s", flush=True)
-    med = {k: statistics.median(v) for k, v in seconds.items()}
     res = {
         "sequences": int(fit_t.x.shape[0]),
         "grasps": len(ds.grasp_ids),
         "batch_size": base.train.batch_size,
-        "epoch_seconds": seconds,
-        "median_seconds": med,
         "padded_samples": padded,
-        "speedup": med["random"] / med["by_length"],
         "padded_ratio": padded["random"] / padded["by_length"],
     }
-    print(
-        f"{res['sequences']} sequences of {res['grasps']} grasps: one epoch random "
-        f"{med['random']:.1f} s, by length {med['by_length']:.1f} s "
-        f"({res['speedup']:.2f}x; padded samples {res['padded_ratio']:.2f}x fewer)"
-    )
+    for load in ("quiet", "burner"):  # the burner: a busy loop on the other core
+        burner = (
+            subprocess.Popen([sys.executable, "-c", "while True: pass"])
+            if load == "burner"
+            else None
+        )
+        try:
+            seconds: dict[str, list[float]] = {k: [] for k in cfgs}
+            for r in range(args.repeats):
+                for name, cfg in cfgs.items():
+                    t = time.perf_counter()
+                    _epoch(est.model, opt, fit_t, cfg, fit_t.n_targets, aug, gen)
+                    seconds[name].append(time.perf_counter() - t)
+                    print(f"{load}, repeat {r + 1}: {name} {seconds[name][-1]:.1f} s", flush=True)
+        finally:
+            if burner is not None:
+                burner.terminate()
+                burner.wait(timeout=10)
+        med = {k: statistics.median(v) for k, v in seconds.items()}
+        res[load] = {
+            "epoch_seconds": seconds,
+            "median_seconds": med,
+            "speedup": med["random"] / med["by_length"],
+        }
+        print(
+            f"{load}: {res['sequences']} sequences of {res['grasps']} grasps: one epoch random "
+            f"{med['random']:.1f} s, by length {med['by_length']:.1f} s "
+            f"({res[load]['speedup']:.2f}x; padded samples {res['padded_ratio']:.2f}x fewer)"
+        )
     if args.json:
         write_json(args.json, meta, res)
 

@@ -1118,6 +1118,24 @@ def fewshot_choose(res: dict[str, Any]) -> str:
     )
 
 
+def length_batches_summary(res: dict[str, Any]) -> str:
+    """benchmarks/results/length_batches.json: one epoch of the pretrained preset with random
+    and with length-grouped minibatches, quiet and beside a CPU burner."""
+    parts = [
+        f"{load} {res[load]['median_seconds']['random']:.1f} s vs "
+        f"{res[load]['median_seconds']['by_length']:.1f} s ({res[load]['speedup']:.1f}x)"
+        for load in ("quiet", "burner")
+        if load in res
+    ]
+    return (
+        f"{res['sequences']} finger sequences of {res['grasps']} grasps of the pretraining "
+        f"corpus, minibatches of {res['batch_size']}, median of "
+        f"{len(res['quiet']['epoch_seconds']['random'])} alternating epochs, random vs by "
+        f"length: {'; '.join(parts)}; the padded samples the recurrent pass runs fall "
+        f"{res['padded_ratio']:.1f}x"
+    )
+
+
 RENDERERS: dict[str, tuple[str, Callable[[dict[str, Any]], str]]] = {
     "bench.analytical": ("bench_analytical", analytical_summary),
     "bench.sim": ("bench_sim", sim_summary),
@@ -1132,6 +1150,7 @@ RENDERERS: dict[str, tuple[str, Callable[[dict[str, Any]], str]]] = {
     "bench.corpus.detail": ("benchmarks/results/corpus", corpus_detail),
     "pretrained.shipped": (f"{PRETRAINED}/corpus", pretrained_shipped),
     "fewshot.choose": ("benchmarks/results/fewshot_choose", fewshot_choose),
+    "bench.length_batches": ("benchmarks/results/length_batches", length_batches_summary),
     "sim.free_closing": ("sim_characterisation", sim_free_closing),
     "sim.free_pose": ("sim_characterisation", sim_free_pose),
     "sim.dataset": ("sim_characterisation", sim_dataset),

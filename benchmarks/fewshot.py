@@ -279,8 +279,9 @@ def _combine(parts: list[dict]) -> dict:
 def _unpaired(a: dict, b: dict) -> dict:
     """A - B from two summary rows only (mean and 95 % interval each, no per-grasp scores):
     each interval's half-width / 1.96 as its standard error, the difference's interval by the
-    normal approximation. Ignores the pairing over the same test grasps, which would only
-    narrow it, so it is conservative."""
+    normal approximation. Ignores the pairing over the same test grasps, which narrows the
+    interval when the two methods' per-grasp errors are positively correlated (as they are
+    here: hard grasps are hard for both), so it is conservative then."""
     se = [(r["ci"][1] - r["ci"][0]) / (2 * 1.96) for r in (a, b)]
     d = a["mae_rad"] - b["mae_rad"]
     h = 1.96 * float(np.hypot(*se))
@@ -309,8 +310,10 @@ def carry_baselines(doc: dict, old_path: Path) -> None:
         w["carried_from"] = src
         w["carried_seconds"] = {k: v for k, v in ow["seconds"].items()
                                 if k.split(" k=")[0] in PAPER or k.startswith("scratch")}
-        for k in ("paper_epochs", "scratch_epochs"):
-            w[k] = ow[k]
+        if any(k.split(" k=")[0] in PAPER for k in carried):
+            w["paper_epochs"] = ow["paper_epochs"]
+        if any(k.startswith("scratch") for k in carried):
+            w["scratch_epochs"] = ow["scratch_epochs"]
         g = w["summary"]["goals"]
         paper = [k for k in m if k.split(" k=")[0] in PAPER and k.endswith(f"k={w['pool']}")]
         if g.get("k12_vs_best_paper48") is None and paper and "pretrained k=12" in m:
@@ -418,8 +421,9 @@ def table(json_path: Path) -> str:
             lines.append(f"\n(carried): copied from the run before this one "
                          f"(`{w['carried_from']['file']}`, pretrained corpus {fp}): the "
                          "paper networks' rows do not depend on the shipped network; the "
-                         "from-scratch rows used the previous network's shape (and the old "
-                         "`cmax` rule), not its weights")
+                         "from-scratch rows used the previous network's shape (the old "
+                         "`cmax` rule) and the analytical estimate of that time as an input, "
+                         "not its weights, so they would not reproduce exactly today")
         g = w["summary"]["goals"]
         for gk, label in (("k0_vs_analytical", "pretrained k=0 minus analytical"),
                           ("k12_vs_best_paper48", f"pretrained k=12 minus {g.get('best_paper')}")):

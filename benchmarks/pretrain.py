@@ -34,7 +34,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import shlex
 import shutil
+import sys
 import time
 from pathlib import Path
 
@@ -161,9 +163,9 @@ def main() -> None:
             "best_epoch": metrics["best_epoch"],
             "best_val_mae_rad": metrics["best_val_mae_rad"],
             "threads": args.threads,
-            "command": "python benchmarks/pretrain.py "
-            + " ".join(f"--corpus {c}" for c in args.corpus)
-            + " --ship",
+            # the command line as run (with --ship-only: the training run's, with --ship-only
+            # in place of --ship, since that run trained with these same arguments)
+            "command": shlex.join(["python", "benchmarks/pretrain.py", *sys.argv[1:]]),
         },
         "versions": versions(),
     }

@@ -1109,7 +1109,7 @@ def fewshot_choose(res: dict[str, Any]) -> str:
     lrs = sorted({float(k.split()[0].split("=")[1]) for k in res["curves"]})
     mean = sum(res["curves"][f"lr={best['lr']} k={k}"][str(best["epochs"])] for k in ks) / len(ks)
     return (
-        f"on {Path(res['dev']).name} (the default simulated world, a development world), "
+        "on the default simulated world (a development world), "
         f"fine-tuning on k = {' and '.join(map(str, ks))} labelled grasps with learning rates "
         f"{', '.join(f'{x:g}' for x in lrs)}, scored every 10 epochs on "
         f"{res['validation_grasps']} other grasps: lr {best['lr']:g} for {best['epochs']} "
@@ -1130,7 +1130,8 @@ def length_batches_summary(res: dict[str, Any]) -> str:
     return (
         f"{res['sequences']} finger sequences of {res['grasps']} grasps of the pretraining "
         f"corpus, minibatches of {res['batch_size']}, median of "
-        f"{len(res['quiet']['epoch_seconds']['random'])} alternating epochs, random vs by "
+        f"{len(next(res[k] for k in ('quiet', 'burner') if k in res)['epoch_seconds']['random'])}"
+        " alternating epochs, random vs by "
         f"length: {'; '.join(parts)}; the padded samples the recurrent pass runs fall "
         f"{res['padded_ratio']:.1f}x"
     )

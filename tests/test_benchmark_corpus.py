@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import importlib.util
-import sys
 from pathlib import Path
 
 import pytest
@@ -39,4 +38,6 @@ def test_folders_with_the_same_grasp_ids_join_with_prefixed_ids(tmp_path, make_s
     write_dataset(b.frame, tmp_path / "x" / "close", b.metadata)
     with pytest.raises(SystemExit, match="share grasp ids and folder names"):
         jc([tmp_path / "close", tmp_path / "x" / "close"])
-    assert "_corpus" not in sys.modules  # loaded from its file, not left importable
+    write_dataset(b.frame.assign(grasp="other-" + b.frame["grasp"]), tmp_path / "c", b.metadata)
+    plain, _ = jc([tmp_path / "close", tmp_path / "c"])  # no id in both: ids kept as they are
+    assert sorted(plain.grasp_ids) == sorted([*a.grasp_ids, *(f"other-{g}" for g in b.grasp_ids)])

@@ -319,7 +319,7 @@ def _outside_limits(hand: Hand, q: np.ndarray) -> str | None:
     for fi, finger in enumerate(hand.fingers):
         for ji, j in enumerate(finger.joints):
             v = q[:, fi, ji]
-            bad = np.flatnonzero(np.isfinite(v) & ((v < j.lower_rad - m) | (v > j.upper_rad + m)))
+            bad = np.flatnonzero(~np.isnan(v) & ((v < j.lower_rad - m) | (v > j.upper_rad + m)))
             if bad.size:
                 return f"{finger.name}{j.name} = {v[bad[0]]:.3f} rad at sample {bad[0]}"
     return None

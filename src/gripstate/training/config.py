@@ -46,7 +46,9 @@ class TrainConfig:
             length inside a pool and cut into batches, and the batches' order is shuffled, so
             a batch is padded only to lengths like its own members' (on data that mixes
             ~200-sample closing grasps with ~1,100-sample grasp cycles, most batches then
-            need no cycle's length). Off: uniformly random batches, padded to their longest.
+            need no cycle's length). Each batch's loss stays the mean over its own targets, so
+            grouped batches weigh a short sequence's samples more than a long one's (about
+            their length ratio). Off: uniformly random batches, padded to their longest.
         val_fraction: share of the training grasps held out for validation (whole grasps);
             the best checkpoint by validation error is kept. 0 = no validation.
         eval_every: epochs between validations.

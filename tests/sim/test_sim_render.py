@@ -86,3 +86,39 @@ def test_render_replaces_only_its_own_output(tmp_path):
     gif = tmp_path / "ours.gif"
     Image.new("RGB", (4, 4)).save(gif, comment=MARKER)
     check_render_out(gif, overwrite=True)
+
+
+REDRAWN = """
+import gripstate.sim.experiment as ex
+import gripstate.sim.render as r
+real, n, seen = ex.camera_ground_truth, [0], []
+def blow_up_first(*a):
+    q, cam = real(*a)
+    n[0] += 1
+    if n[0] == 1:  # the grasp's first simulation leaves the limits, as a physics blow-up does
+        q = q.copy()
+        q[3, 1, 0] = -1.0
+    return q, cam
+ex.camera_ground_truth = blow_up_first
+place = r.place_object
+def spy(config, hand, plan, redraw=0):
+    seen.append(redraw)
+    return place(config, hand, plan, redraw)
+r.place_object = spy
+cfg = ex.ExperimentConfig(objects=("soda_can",), grasps_per_object=1)
+r.render_grasp({out!r}, cfg, "soda_can-1", fps=4, width=160, height=120)
+print("redraw", seen[-1])
+"""
+
+
+def test_render_draws_the_object_the_dataset_kept_after_a_physics_redraw(tmp_path, backend):
+    env = {**os.environ, "MUJOCO_GL": backend, "PYOPENGL_PLATFORM": backend}
+    r = subprocess.run(
+        [sys.executable, "-c", REDRAWN.format(out=str(tmp_path / "x.png"))],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 0, r.stderr
+    assert "redraw 1" in r.stdout

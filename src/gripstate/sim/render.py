@@ -19,7 +19,12 @@ from typing import Any
 import numpy as np
 
 from gripstate.hand import ROBOTIQ_3F, Hand
-from gripstate.sim.experiment import ExperimentConfig, place_object, plan_grasps
+from gripstate.sim.experiment import (
+    ExperimentConfig,
+    place_object,
+    plan_grasps,
+    simulate_grasp,
+)
 from gripstate.sim.grasp import run_grasp
 
 __all__ = ["render_grasp"]
@@ -154,7 +159,10 @@ def render_grasp(
             raise ValueError(f"unknown grasp {grasp!r}; expected one of {list(by_id)[:6]} ...")
         plan = by_id[grasp]
     w = plan.world
-    obj, model, _ = place_object(config, hand, plan)
+    # the dataset's grasp: one that the physics blew up in was simulated again with its object
+    # redrawn (simulate_grasp), so learn which draw the dataset kept, and render that one
+    redraw = simulate_grasp(config, hand, plan).info.get("physics_redraws", 0)
+    obj, model, _ = place_object(config, hand, plan, redraw)
     try:
         model.camera(camera)
     except KeyError:

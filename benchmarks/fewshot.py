@@ -316,10 +316,11 @@ def carry_baselines(doc: dict, old_path: Path) -> None:
             w["scratch_epochs"] = ow["scratch_epochs"]
         g = w["summary"]["goals"]
         paper = [k for k in m if k.split(" k=")[0] in PAPER and k.endswith(f"k={w['pool']}")]
-        if g.get("k12_vs_best_paper48") is None and paper and "pretrained k=12" in m:
+        if paper and "pretrained k=12" in m:
             best = min(paper, key=lambda k: m[k]["mae_rad"])
-            g["best_paper"] = best
-            g["k12_vs_best_paper48"] = _unpaired(m["pretrained k=12"], m[best])
+            if best in carried:  # the better paper network is a carried row: unpaired
+                g["best_paper"] = best
+                g["k12_vs_best_paper48"] = _unpaired(m["pretrained k=12"], m[best])
 
 
 def merge(

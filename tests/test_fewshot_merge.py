@@ -111,3 +111,32 @@ def test_the_finetune_preset_holds_the_schedule_chosen_on_validation():
     chosen = json.loads((ROOT / "benchmarks/results/fewshot_choose.json").read_text())["best"]
     tr = preset("finetune").train
     assert (tr.lr, tr.epochs) == (chosen["lr"], chosen["epochs"])
+
+
+@pytest.mark.parametrize(
+    "ef_mae, expect", [(0.11, "equal-finger k=48"), (0.20, "entire-hand k=48")]
+)
+def test_a_rerun_paper_network_keeps_its_paired_goal_unless_a_carried_one_is_better(
+    tmp_path, ef_mae, expect
+):
+    fs = _fewshot()
+    old = {
+        "pretrained": {"corpus_fingerprint": "old"},
+        "worlds": {"w": {"paper_epochs": 100, "scratch_epochs": 60, "seconds": {},
+                         "summary": {"methods": {"equal-finger k=48": _row(ef_mae, 0.01),
+                                                 "entire-hand k=48": _row(0.9, 0.01)},
+                                     "goals": {}}}},
+    }  # fmt: skip
+    path = tmp_path / "old.json"
+    path.write_text(json.dumps(old))
+    paired = {"difference": -0.02, "ci": [-0.03, -0.01], "paired": True}
+    doc = {"worlds": {"w": {"pool": 48, "paper_epochs": 100, "scratch_epochs": 60, "summary": {
+        "methods": {"pretrained k=12": _row(0.10, 0.01), "entire-hand k=48": _row(0.12, 0.01)},
+        "goals": {"best_paper": "entire-hand k=48", "k12_vs_best_paper48": paired}}}}}  # fmt: skip
+    fs.carry_baselines(doc, path)
+    w = doc["worlds"]["w"]
+    g = w["summary"]["goals"]
+    assert w["carried"] == ["equal-finger k=48"]  # the rerun entire-hand row is not replaced
+    assert w["summary"]["methods"]["entire-hand k=48"]["mae_rad"] == 0.12
+    assert g["best_paper"] == expect
+    assert (g["k12_vs_best_paper48"] is paired) == (expect == "entire-hand k=48")

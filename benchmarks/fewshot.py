@@ -419,12 +419,16 @@ def table(json_path: Path) -> str:
                          f"{v['ci'][0]:.3f}-{v['ci'][1]:.3f} |")
         if w.get("carried"):
             fp = (w["carried_from"].get("pretrained") or {}).get("corpus_fingerprint")
+            why = []
+            if any(k.split(" k=")[0] in PAPER for k in w["carried"]):
+                why.append("the paper networks' rows do not depend on the shipped network")
+            if any(k.startswith("scratch") for k in w["carried"]):
+                why.append("the from-scratch rows used the previous network's shape (the old "
+                           "`cmax` rule) and the analytical estimate of that time as an input, "
+                           "not its weights, so they would not reproduce exactly today")
             lines.append(f"\n(carried): copied from the run before this one "
-                         f"(`{w['carried_from']['file']}`, pretrained corpus {fp}): the "
-                         "paper networks' rows do not depend on the shipped network; the "
-                         "from-scratch rows used the previous network's shape (the old "
-                         "`cmax` rule) and the analytical estimate of that time as an input, "
-                         "not its weights, so they would not reproduce exactly today")
+                         f"(`{w['carried_from']['file']}`, pretrained corpus {fp}): "
+                         + "; ".join(why))
         g = w["summary"]["goals"]
         for gk, label in (("k0_vs_analytical", "pretrained k=0 minus analytical"),
                           ("k12_vs_best_paper48", f"pretrained k=12 minus {g.get('best_paper')}")):

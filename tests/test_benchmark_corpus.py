@@ -2,21 +2,14 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import pytest
+from repo_scripts import load_script
 
 from gripstate.dataset import write_dataset
 
-ROOT = Path(__file__).resolve().parents[1]
-
 
 def _corpus():
-    spec = importlib.util.spec_from_file_location("_corpus", ROOT / "benchmarks/_corpus.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("benchmarks/_corpus.py")
 
 
 def test_folders_with_the_same_grasp_ids_join_with_prefixed_ids(tmp_path, make_synthetic_dataset):

@@ -2,19 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import pytest
+from repo_scripts import load_script
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def _tool():
-    spec = importlib.util.spec_from_file_location("update_numbers", ROOT / "docs/update_numbers.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("docs/update_numbers.py")
 
 
 def test_marked_numbers_match_the_committed_results_files():
@@ -197,15 +194,7 @@ def test_simulator_tables_come_from_the_characterisation_file():
 def test_committed_free_closing_numbers_are_what_the_simulator_gives_now():
     """The free-closing table of docs/simulator.md re-simulated (two closings in the air, a
     fraction of a second): the committed file is not stale against the model."""
-    import sys
-
-    if str(ROOT / "benchmarks") not in sys.path:  # for its _meta; last: shadows nothing
-        sys.path.append(str(ROOT / "benchmarks"))
-    spec = importlib.util.spec_from_file_location(
-        "sim_characterise", ROOT / "benchmarks/sim_characterise.py"
-    )
-    sc = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(sc)
+    sc = load_script("benchmarks/sim_characterise.py")
     from gripstate.hand import ROBOTIQ_3F
     from gripstate.sim.experiment import ExperimentConfig, hand_variations
     from gripstate.sim.mjcf import ModelParams

@@ -176,3 +176,37 @@ def test_join_puts_the_truth_at_each_rows_wall_time(tmp_path):
         join_truth(Dataset(frame.drop(columns="wall_time"), DatasetMetadata()), truth)
     header = json.loads(path.read_text().splitlines()[0])
     assert header["provenance"]["config"]["object_name"] == "soda_can"
+
+
+def test_a_tick_that_leaves_the_joint_limits_is_flagged_and_gets_no_truth(tmp_path):
+    twin = GraspTwin(TwinConfig(object_name="soda_can"))
+    path = tmp_path / "truth.jsonl"
+    w = TruthWriter(path, twin)
+    twin.command([255] * 3, [255] * 3, [255] * 3)
+    adr = twin.h.qpos_adr[1, 0]  # finger B, joint 1 (qpos_adr is (F, J))
+    for _ in range(100):
+        adc = twin.step()
+        saved = twin.data.qpos[adr]
+        if twin.step_index == 50:  # a sample tick: a blow-up of one frame, as seen offline
+            twin.data.qpos[adr] = -0.5
+            assert twin.physics_failure() == "B1 = -0.500 rad"
+        w.tick(twin, 1000.0 + twin.time_s, adc)
+        twin.data.qpos[adr] = saved
+    w.close()
+    assert w.physics_failures == 1 and twin.physics_failure() is None
+    truth = read_truth(path)
+    assert np.flatnonzero(~truth.valid).tolist() == [49]  # line of step 50
+    assert truth.q[49, 1, 0] == -0.5 and np.all(np.isnan(truth.q_valid[49]))
+    ds = truth_dataset(truth)
+    q = ds.frame[HAND.q_columns].to_numpy()
+    row = int(np.flatnonzero(truth.sample_rows == 49)[0])
+    assert np.all(np.isnan(q[row])) and np.isfinite(q[np.arange(len(q)) != row]).all()
+    assert ds.metadata.provenance["physics_failure_ticks"] == 1
+    wall = np.array([truth.time[49], 0.5 * (truth.time[48] + truth.time[49]), truth.time[60]])
+    frame = pd.DataFrame({"grasp": ["live-000"] * 3, "object": ["x"] * 3, "t": [0.0, 0.02, 0.04],
+                          "wall_time": wall})  # fmt: skip
+    for col in HAND.g_columns + HAND.c_columns + HAND.q_columns:
+        frame[col] = 0.0
+    joined = join_truth(Dataset(frame, DatasetMetadata(provenance={"generator": "test"})), truth)
+    jq = joined.frame[HAND.q_columns].to_numpy()
+    assert np.all(np.isnan(jq[:2])) and np.allclose(jq[2], truth.q[60].ravel())

@@ -303,6 +303,14 @@ def _serve_physics(
             pass
         finally:
             server.stop()
+            failures = 0 if server.truth is None else server.truth.physics_failures
+            if failures:
+                console.print(
+                    f"warning: {failures} control tick(s) of the physics left the hand's joint "
+                    f"limits (a contact blow-up); {truth_path} flags them 'physics_failure' "
+                    "and gives them no truth",
+                    highlight=False,
+                )
 
 
 @contextlib.contextmanager

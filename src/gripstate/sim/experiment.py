@@ -78,6 +78,7 @@ __all__ = [
     "simulate",
     "simulate_to",
     "hand_variations",
+    "limit_violation",
 ]
 
 GENERATOR = "gripstate.sim"
@@ -312,17 +313,25 @@ def place_object(
     )
 
 
-def _outside_limits(hand: Hand, q: np.ndarray) -> str | None:
+def limit_violation(hand: Hand, q: np.ndarray) -> tuple[int, str] | None:
     """The first joint whose ``q (T, F, J)`` rad leaves its limits by more than the dataset
-    format's margin (``JOINT_LIMIT_MARGIN_RAD``), as ``"B1 = -0.216 rad at sample 64"``."""
+    format's margin (``JOINT_LIMIT_MARGIN_RAD``): ``(sample, "B1 = -0.216 rad")``, or None.
+    Such a sample is a contact blow-up of the physics (the object pushed through a finger for
+    a frame), not a pose of the hand."""
     m = JOINT_LIMIT_MARGIN_RAD
     for fi, finger in enumerate(hand.fingers):
         for ji, j in enumerate(finger.joints):
             v = q[:, fi, ji]
             bad = np.flatnonzero(~np.isnan(v) & ((v < j.lower_rad - m) | (v > j.upper_rad + m)))
             if bad.size:
-                return f"{finger.name}{j.name} = {v[bad[0]]:.3f} rad at sample {bad[0]}"
+                return int(bad[0]), f"{finger.name}{j.name} = {v[bad[0]]:.3f} rad"
     return None
+
+
+def _outside_limits(hand: Hand, q: np.ndarray) -> str | None:
+    """:func:`limit_violation` as ``"B1 = -0.216 rad at sample 64"``."""
+    bad = limit_violation(hand, q)
+    return None if bad is None else f"{bad[1]} at sample {bad[0]}"
 
 
 def simulate_grasp(config: ExperimentConfig, hand: Hand, plan: GraspPlan) -> GraspResult:

@@ -42,7 +42,10 @@ Truth file (``"format": "gripstate-twin-truth"``, version 1), one JSON object pe
 header ``{"format", "format_version", "hand", "rate_hz", "control_period_s", "object",
 "provenance"}``, then one line per control tick ``{"step": k, "t": sim seconds, "time": Unix
 seconds, "q": [F*J rad], "g": [F counts reported]}`` with, on ticks that end a sensor period,
-``"sample": n, "adc": [F*S counts]``, and command lines ``{"step": k, "time": ..., "command":
+``"sample": n, "adc": [F*S counts]``, and, on a tick whose angles leave the hand's limits by
+more than the dataset format's margin (a contact blow-up, which a live twin cannot simulate
+again), ``"physics_failure": "B1 = -0.216 rad"``: the readers give such a tick no truth
+(NaN); and command lines ``{"step": k, "time": ..., "command":
 {"position": [..], "speed": [..], "force": [..]}}`` when the requests change.
 """
 
@@ -64,7 +67,7 @@ from gripstate.dataset.io import Dataset
 from gripstate.dataset.schema import GRASP, OBJECT, TIME, DatasetError, DatasetMetadata
 from gripstate.hand import ROBOTIQ_3F, Hand
 from gripstate.sensing import ZERO_SAMPLES, condition_grasp
-from gripstate.sim.experiment import ExperimentConfig, place_object, plan_grasps
+from gripstate.sim.experiment import ExperimentConfig, limit_violation, place_object, plan_grasps
 from gripstate.sim.grasp import Handles, build_model, initial_pose
 from gripstate.sim.mjcf import Cam
 from gripstate.sim.sensors import effective_force, taxel_voltage
@@ -330,6 +333,14 @@ class GraspTwin:
         """(F, J) true joint angles now, rad."""
         return self.data.qpos[self.h.qpos_adr].copy()
 
+    def physics_failure(self) -> str | None:
+        """``"B1 = -0.216 rad"`` when a joint is outside the hand's limits by more than the
+        dataset format's margin now (a contact blow-up: the offline simulator simulates such a
+        grasp again with a redrawn object; a live twin cannot, so its truth file flags the
+        tick and the readers drop that truth), else None."""
+        bad = limit_violation(self.hand, self.true_q()[None])
+        return None if bad is None else bad[1]
+
     def describe(self) -> dict[str, Any]:
         """Provenance of the twin: its configuration, object as placed, model and versions."""
         from gripstate.provenance import versions
@@ -372,6 +383,7 @@ class TruthWriter:
         self._lock = threading.Lock()
         self._last_flush = -math.inf
         self.flush_every_s = flush_every_s
+        self.physics_failures = 0  # ticks flagged "physics_failure" so far
         header = {
             "format": TRUTH_FORMAT,
             "format_version": TRUTH_VERSION,
@@ -402,6 +414,10 @@ class TruthWriter:
         if adc is not None:
             line["sample"] = twin.sample_index
             line["adc"] = np.asarray(adc).ravel().astype(int).tolist()
+        bad = twin.physics_failure()
+        if bad is not None:
+            line["physics_failure"] = bad
+            self.physics_failures += 1
         self._write(line, wall)
 
     def command(self, twin: GraspTwin, wall: float) -> None:
@@ -446,6 +462,7 @@ class Truth:
         g: (K, F) reported motor positions, counts.
         sample_rows: (M,) indices into the ticks of the ticks that carry a taxel sample.
         adc: (M, F, S) raw taxel counts of those samples.
+        valid: (K,) False on ticks flagged ``physics_failure`` (their ``q`` is not a pose).
     """
 
     header: dict[str, Any]
@@ -455,6 +472,16 @@ class Truth:
     g: np.ndarray
     sample_rows: np.ndarray
     adc: np.ndarray
+    valid: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.valid is None:
+            self.valid = np.ones(len(self.time), dtype=bool)
+
+    @property
+    def q_valid(self) -> np.ndarray:
+        """(K, F, J) ``q`` with NaN on the ticks flagged as physics failures."""
+        return np.where(self.valid[:, None, None], self.q, np.nan)
 
 
 def read_truth(path: str | os.PathLike[str], hand: Hand = ROBOTIQ_3F) -> Truth:
@@ -467,7 +494,7 @@ def read_truth(path: str | os.PathLike[str], hand: Hand = ROBOTIQ_3F) -> Truth:
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such truth file")
     F, J, S = hand.n_fingers, hand.n_joints, hand.n_sensors
-    times, ts, qs, gs, rows, adcs = [], [], [], [], [], []
+    times, ts, qs, gs, rows, adcs, valid = [], [], [], [], [], [], []
     with path.open(encoding="utf-8") as f:
         lines = f.read().split("\n")
     try:
@@ -503,6 +530,7 @@ def read_truth(path: str | os.PathLike[str], hand: Hand = ROBOTIQ_3F) -> Truth:
             ) from None
         qs.append(q)
         gs.append(g)
+        valid.append("physics_failure" not in obj)
         if "adc" in obj:
             rows.append(len(qs) - 1)
             adcs.append(np.asarray(obj["adc"], dtype=np.float64).reshape(F, S))
@@ -519,13 +547,15 @@ def read_truth(path: str | os.PathLike[str], hand: Hand = ROBOTIQ_3F) -> Truth:
         np.stack(gs),
         np.asarray(rows, dtype=np.int64),
         np.stack(adcs) if adcs else np.zeros((0, F, S)),
+        np.asarray(valid, dtype=bool),
     )
 
 
 def _interp_q(truth: Truth, at: np.ndarray) -> np.ndarray:
-    """(N, F, J) truth linearly interpolated at Unix times ``at`` (N,); NaN outside the file."""
+    """(N, F, J) truth linearly interpolated at Unix times ``at`` (N,); NaN outside the file
+    and next to a tick flagged as a physics failure (the interpolation would use it)."""
     K, F, J = truth.q.shape
-    flat = truth.q.reshape(K, F * J)
+    flat = truth.q_valid.reshape(K, F * J)
     out = np.stack(
         [np.interp(at, truth.time, flat[:, c], left=np.nan, right=np.nan) for c in range(F * J)],
         axis=1,
@@ -566,6 +596,7 @@ def join_truth(
             "method": "linear interpolation of the twin's per-tick truth at wall_time + offset",
             "offset_s": offset_s,
             "rows_with_truth": int(np.isfinite(q[:, 0, 0]).sum()),
+            "physics_failure_ticks": int((~truth.valid).sum()),
             "rows": len(frame),
         },
     }
@@ -627,7 +658,7 @@ def truth_dataset(
             cols[hand.c_column(f.name, s)] = c[:, fi, si]
     for fi, f in enumerate(hand.fingers):
         for ji, j in enumerate(f.joints):
-            cols[hand.q_column(f.name, j.name)] = truth.q[r, fi, ji]
+            cols[hand.q_column(f.name, j.name)] = truth.q_valid[r, fi, ji]
     cols["wall_time"] = truth.time[r]
     meta = DatasetMetadata(
         hand=hand,
@@ -637,6 +668,7 @@ def truth_dataset(
             "generator": TRUTH_GENERATOR,
             "truth": truth.header,
             "span": {"start_time": start_time, "end_time": end_time, "rows": n},
+            "physics_failure_ticks": int((~truth.valid).sum()),
         },
     )
     return Dataset(pd.DataFrame(cols), meta, source="<twin truth>")

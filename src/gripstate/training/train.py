@@ -450,7 +450,16 @@ def _plot(path: Path, history: dict[str, list], title: str) -> None:
     if history["eval_epoch"]:
         ax[0].plot(history["eval_epoch"], history["val_loss"], label="validation", lw=1)
         ax[1].plot(history["eval_epoch"], history["val_mae_rad"], color="C1", lw=1)
-    ax[0].set(xlabel="epoch", ylabel="loss (normalised)", yscale="log", title=title)
+    losses = np.asarray(history["train_loss"] + history["val_loss"], dtype=np.float64)
+    # a Gaussian negative log-likelihood (networks with a variance head) goes below zero:
+    # then a linear axis, since a log one would drop those epochs
+    positive = bool(losses.size) and bool(np.all(losses[np.isfinite(losses)] > 0))
+    ax[0].set(
+        xlabel="epoch",
+        ylabel="loss (normalised)" if positive else "loss (normalised; NLL, can be < 0)",
+        yscale="log" if positive else "linear",
+        title=title,
+    )
     ax[1].set(xlabel="epoch", ylabel="validation MAE (rad)", yscale="log")
     ax[0].legend()
     for a in ax:

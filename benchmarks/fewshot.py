@@ -21,8 +21,10 @@ chosen on them.
 
 ``--choose`` picks the fine-tuning schedule instead, on development data only (the default
 simulated world, not a held-out one): for k in (3, 12) labelled grasps and each learning rate,
-fine-tune and record the error on the world's other grasps every 10 epochs; prints the
-best (lr, epochs) by mean error over the ks, which the ``finetune`` preset then holds.
+fine-tune and record the error every 10 epochs on the other grasps of the default
+experiment's training split (its 80/20 split, seed 0: the 12 test grasps are never used);
+prints the best (lr, epochs) by mean error over the ks, which the ``finetune`` preset then
+holds.
 
 Run (one world per process, then merge):
   python benchmarks/fewshot.py --world sensor_capacitive --worlds out/heldout --part P.json
@@ -43,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gripstate.dataset import load_dataset
+from gripstate.dataset import load_dataset, split_grasps
 from gripstate.estimators import AnalyticalEstimator, load_estimator
 from gripstate.estimators.networks.run import load_run
 from gripstate.estimators.pretrained import pretrained_provenance
@@ -304,11 +306,13 @@ def carry_baselines(doc: dict, old_path: Path) -> None:
         carried = []
         for key, row in ow["summary"]["methods"].items():
             if key not in m and not key.startswith("pretrained"):
-                m[key] = {**row, "carried_from": src}
+                # a row the earlier file had itself carried keeps the run it came from
+                m[key] = {**row, "carried_from": row.get("carried_from", src)}
                 carried.append(key)
         w["carried"] = carried
         w["carried_from"] = src
-        w["carried_seconds"] = {k: v for k, v in ow["seconds"].items()
+        old_seconds = {**ow.get("carried_seconds", {}), **ow["seconds"]}
+        w["carried_seconds"] = {k: v for k, v in old_seconds.items()
                                 if k.split(" k=")[0] in PAPER or k.startswith("scratch")}
         if any(k.split(" k=")[0] in PAPER for k in carried):
             w["paper_epochs"] = ow["paper_epochs"]
@@ -398,6 +402,7 @@ def _plot(doc: dict, path: Path) -> None:
 def table(json_path: Path) -> str:
     """The docs table, from the metrics file."""
     doc = json.loads(json_path.read_text())
+    this_fp = (doc.get("pretrained") or {}).get("corpus_fingerprint")
     lines = []
     for name, w in doc["worlds"].items():
         m = w["summary"]["methods"]
@@ -417,18 +422,25 @@ def table(json_path: Path) -> str:
             mark = " (carried)" if "carried_from" in v else ""
             lines.append(f"| {meth}{mark} | {k or '-'} | {v['mae_rad']:.3f} | "
                          f"{v['ci'][0]:.3f}-{v['ci'][1]:.3f} |")
-        if w.get("carried"):
-            fp = (w["carried_from"].get("pretrained") or {}).get("corpus_fingerprint")
+        by_source: dict[str, list[str]] = {}
+        for key in w.get("carried", []):
+            by_source.setdefault(json.dumps(m[key]["carried_from"], sort_keys=True), []).append(key)
+        for source, keys in by_source.items():
+            origin = json.loads(source)
+            fp = (origin.get("pretrained") or {}).get("corpus_fingerprint")
             why = []
-            if any(k.split(" k=")[0] in PAPER for k in w["carried"]):
+            if any(k.split(" k=")[0] in PAPER for k in keys):
                 why.append("the paper networks' rows do not depend on the shipped network")
-            if any(k.startswith("scratch") for k in w["carried"]):
-                why.append("the from-scratch rows used the previous network's shape (the old "
-                           "`cmax` rule) and the analytical estimate of that time as an input, "
-                           "not its weights, so they would not reproduce exactly today")
-            lines.append(f"\n(carried): copied from the run before this one "
-                         f"(`{w['carried_from']['file']}`, pretrained corpus {fp}): "
-                         + "; ".join(why))
+            if any(k.startswith("scratch") for k in keys):
+                why.append(
+                    "the from-scratch rows do not depend on the fine-tuning schedule, the only "
+                    "change since (same network shape and inputs)" if fp == this_fp else
+                    "the from-scratch rows used the previous network's shape (the old `cmax` "
+                    "rule) and the analytical estimate of that time as an input, not its "
+                    "weights, so they would not reproduce exactly today")
+            names = sorted({k.split(" k=")[0] for k in keys})
+            lines.append(f"\n(carried): {' and '.join(names)} copied from an earlier run "
+                         f"(`{origin['file']}`, pretrained corpus {fp}): " + "; ".join(why))
         g = w["summary"]["goals"]
         for gk, label in (("k0_vs_analytical", "pretrained k=0 minus analytical"),
                           ("k12_vs_best_paper48", f"pretrained k=12 minus {g.get('best_paper')}")):
@@ -446,6 +458,15 @@ def table(json_path: Path) -> str:
     return "\n".join(lines)
 
 
+def _weights_sha256() -> str:
+    """SHA-256 of the shipped pretrained network's weights file (which network was tuned)."""
+    import hashlib
+
+    from gripstate.estimators.pretrained import PRETRAINED_DIR
+
+    return hashlib.sha256((PRETRAINED_DIR / "model.safetensors").read_bytes()).hexdigest()
+
+
 def choose(dev: Path, lrs=(3e-4, 1e-3, 3e-3), ks=(3, 12), epochs: int = 60) -> dict:
     """Fine-tuning schedule on development data (error every 10 epochs on the other grasps)."""
     import torch
@@ -457,9 +478,12 @@ def choose(dev: Path, lrs=(3e-4, 1e-3, 3e-3), ks=(3, 12), epochs: int = 60) -> d
     torch.set_num_threads(1)  # tiny batches: more threads only contend
     ds = load_dataset(dev)
     pre = load_estimator("pretrained", ds.hand)
-    ids = sorted(ds.grasp_ids)
-    perm = list(np.random.default_rng(0).permutation(ids))
-    val_ids = perm[24:]
+    # only the default experiment's training grasps (the 80/20 split of `gripstate reproduce`,
+    # seed 0): its 12 test grasps are never looked at here
+    objects = ds.grasp_objects()
+    train_ids, test_ids = split_grasps(ds.grasp_ids, [objects[g] for g in ds.grasp_ids], 0.2, 0)
+    perm = list(np.random.default_rng(0).permutation(sorted(train_ids)))
+    val_ids = perm[max(ks):]  # the k labelled grasps are perm[:k], nested; never validation
     base = _finetune_config()
     curves = {}
     for lr in lrs:
@@ -485,6 +509,9 @@ def choose(dev: Path, lrs=(3e-4, 1e-3, 3e-3), ks=(3, 12), epochs: int = 60) -> d
     best = min(((lr, e) for lr in lrs for e in range(10, epochs + 1, 10)),
                key=lambda le: np.mean([curves[f"lr={le[0]} k={k}"][le[1]] for k in ks]))
     return {"dev": str(dev), "validation_grasps": len(val_ids), "k0_mae_rad": k0,
+            "excluded_test_grasps": sorted(test_ids),
+            "pretrained": {"corpus_fingerprint": pretrained_provenance().get("corpus", {}).get(
+                "fingerprint"), "weights_sha256": _weights_sha256()},
             "curves": curves, "best": {"lr": best[0], "epochs": best[1]}}
 
 
@@ -516,7 +543,7 @@ def main() -> None:
                     "<!-- fewshot:begin --> and <!-- fewshot:end --> of this file")
     ap.add_argument("--choose", type=Path, help="development dataset: choose the schedule")
     ap.add_argument(
-        "--choose-json", type=Path, default=Path("benchmarks/results/finetune_schedule.json")
+        "--choose-json", type=Path, default=Path("benchmarks/results/fewshot_choose.json")
     )
     args = ap.parse_args()
     if args.table and args.docs:

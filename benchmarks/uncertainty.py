@@ -7,8 +7,9 @@ No training here, only predictions of the shipped network (``load_estimator("pre
    on each held-out world (all 60 grasps; reporting only), with a reliability plot.
 2. **Which source**: the same for each std source before calibration (variance head, ensemble
    spread, both) and after its own fitted scale, on development data (the pretraining
-   corpus's validation grasps, which the scale was fitted on, and the default world's
-   training grasps) and on the held-out worlds.
+   corpus's validation grasps, the default world's training grasps and the development worlds
+   given with ``--dev``; the shipped scale was fitted on the last two by
+   ``benchmarks/calibrate_pretrained.py``) and on the held-out worlds.
 3. **The analytical model as a prior** (issue 9 item 6), chosen on development data only
    (the default world's training split): the network as trained (with ``residual=analytical``
    it already predicts a correction of the analytical estimate) against an inverse-variance
@@ -18,7 +19,8 @@ No training here, only predictions of the shipped network (``load_estimator("pre
 
 Run: python benchmarks/uncertainty.py --corpus out/corpus/wide_close \\
          --corpus out/corpus/wide_cycles --default out/default \\
-         --worlds out/heldout --json benchmarks/results/uncertainty.json \\
+         --worlds out/heldout --dev out/dev/free --dev out/dev/fixed --dev out/dev/shifted \\
+         --json benchmarks/results/uncertainty.json \\
          --plot docs/images/reliability.png
 """
 
@@ -116,7 +118,8 @@ def table(path: Path) -> str:
                        f"{100 * v['own_scale_here'][0]:.1f} / "
                        f"{100 * v['own_scale_here'][1]:.1f} |")
     cal = doc["calibration"]
-    out += ["", f"Calibrated source: **{cal['source']}** (validation NLL: "
+    out += ["", f"Calibrated source: **{cal['source']}**, fitted on {cal['fitted_on']} (NLL "
+            "there after scaling: "
             + ", ".join(f"{k} {v['nll']:.3f}" for k, v in cal["sources"].items()) + ").", "",
             "| data | pretrained MAE (rad) | analytical | blend | pretrained - analytical "
             "[95 %] | blend - pretrained [95 %] |", "|---|---|---|---|---|---|"]
@@ -140,6 +143,10 @@ def main() -> None:
     )
     ap.add_argument("--default", type=Path, default=Path("out/default"))
     ap.add_argument("--worlds", type=Path, default=Path("out/heldout"))
+    ap.add_argument(
+        "--dev", type=Path, action="append", default=[],
+        help="a development world (benchmarks/worlds/dev/), reported beside the others",
+    )  # fmt: skip
     ap.add_argument("--json", type=Path, default=Path("benchmarks/results/uncertainty.json"))
     ap.add_argument("--plot", type=Path, default=Path("docs/images/reliability.png"))
     ap.add_argument(
@@ -175,12 +182,19 @@ def main() -> None:
     vb = corpus.batch(val)
     s_ana = fit_std_scale(_truth(vb), ana.predict(vb), np.ones(vb.q.shape))  # (F, J) rad
 
-    sets = {"corpus validation (dev; the scale was fitted here)": (corpus, val)}
+    # where the shipped scale was fitted: the corpus's validation grasps (pretrain.py) or the
+    # development worlds (calibrate_pretrained.py, the default world's training split with them)
+    on_dev = str(pre.calibration.info.get("fitted_on", "")).startswith("development worlds")
+    here = "; the scale was fitted here"
+    sets = {f"corpus validation (dev{'' if on_dev else here})": (corpus, val)}
     default = load_dataset(args.default)
     objects = [default.grasp_objects()[g] for g in default.grasp_ids]
     tr, te = split_grasps(default.grasp_ids, objects, 0.2, 0)
-    sets["default world, training split (dev)"] = (default, tr)
+    sets[f"default world, training split (dev{here if on_dev else ''})"] = (default, tr)
     sets["default world, test split"] = (default, te)
+    for path in args.dev:
+        ds = load_dataset(path)
+        sets[f"dev world {path.name} (dev{here if on_dev else ''})"] = (ds, ds.grasp_ids)
     for w in WORLDS:
         if (args.worlds / w).exists():
             ds = load_dataset(args.worlds / w)
@@ -193,7 +207,7 @@ def main() -> None:
               f"{r['coverage']['pooled'][1]:.3f}; MAE pre {r['mae']['pretrained']['mae_rad']:.4f}"
               f" ana {r['mae']['analytical']['mae_rad']:.4f} "
               f"blend {r['mae']['blend']['mae_rad']:.4f}", flush=True)
-    dev = results["default world, training split (dev)"]
+    dev = next(r for n, r in results.items() if n.startswith("default world, training split"))
     choice = "blend" if dev["blend_minus_pretrained"]["ci"][1] < 0 else "network (residual)"
     doc = {
         "benchmark": "benchmarks/uncertainty.py",
@@ -201,7 +215,7 @@ def main() -> None:
         "calibration": json.loads((PRETRAINED_DIR / "calibration.json").read_text()),
         "analytical_std_rad": s_ana.tolist(),
         "prior_choice": {
-            "chosen_on": "default world, training split (dev)",
+            "chosen_on": "default world, training split (dev)",  # as before the --dev sets
             "rule": "blend only if its paired 95 % interval against the network lies below 0",
             "choice": choice,
         },
@@ -211,7 +225,7 @@ def main() -> None:
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(doc, indent=1) + "\n")
     curves = {n.replace("held-out: ", ""): r["reliability"] for n, r in results.items()
-              if "training split" not in n}
+              if "training split" not in n and not n.startswith("dev world")}
     plot_reliability(curves, args.plot, "pretrained network: calibrated std")
     print(f"wrote {args.json}, {args.plot}; prior: {choice}")
 

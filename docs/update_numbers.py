@@ -328,25 +328,28 @@ def ablation_command(res: dict[str, Any]) -> str:
     return text
 
 
-def stream_table(res: dict[str, Any]) -> str:
-    """benchmarks/bench_stream.py's JSON: p50 / p99 per estimator and backend, both loads."""
-    loads = [k for k in ("quiet", "burner") if k in res["results"]]
+def stream_table(res: dict[str, Any], which: str = "results") -> str:
+    """benchmarks/bench_stream.py's JSON: p50 / p99 per estimator and backend, both loads;
+    ``which`` is ``results`` (streams stepped in turn at each sample) or ``results_blocked``
+    (one stream's steps back to back)."""
+    results = res[which]
+    loads = [k for k in ("quiet", "burner") if k in results]
     head = "| estimator | backend | " + " | ".join(
         f"{k}: p50, p99 (us) | eager / this, p50" for k in loads
     )
     lines = [head + " |", "|" + "---|" * (2 + 2 * len(loads))]
-    first = res["results"][loads[0]]
+    first = results[loads[0]]
     for key in (k for k in first if "/" in k):
         est, backend = key.split("/")
         row = [est, backend]
         for k in loads:
-            r = res["results"][k][key]
+            r = results[k][key]
             ratio = r.get("eager_over_p50")
             spread = r.get("p99_us_range")
             p99 = f"{r['p99_us']:.1f}" + (f" [{spread[0]:.0f}, {spread[1]:.0f}]" if spread else "")
             row += [f"{r['p50_us']:.1f}, {p99}", f"{ratio:.1f}x" if ratio else ""]
         lines.append("| " + " | ".join(row) + " |")
-    la = ", ".join(f"{k} {res['results'][k]['load_average_1min']:.1f}" for k in loads)
+    la = ", ".join(f"{k} {results[k]['load_average_1min']:.1f}" for k in loads)
     m = res["meta"]
     lines.append("")
     lines.append(
@@ -362,10 +365,21 @@ STREAM_GOALS_US = (("entire-hand", 50.0), ("gripstate", 150.0))  # issue 10, p99
 
 
 def stream_summary(res: dict[str, Any]) -> str:
-    """One line: the default backend's p99 against issue 10's goals, both loads."""
+    """One line: the default backend's p99 against issue 10's goals, both loads, for the
+    streams stepped in turn (cold caches) and, when measured, back to back (warm)."""
+    text = "default backend p99 " + _stream_goals(res, res["results"])
+    if "results_blocked" in res:
+        text += (
+            "; with one stream's steps back to back (its caches warm, issue 10's own protocol) "
+            + _stream_goals(res, res["results_blocked"])
+        )
+    return text
+
+
+def _stream_goals(res: dict[str, Any], results: dict[str, Any]) -> str:
     default = res["meta"].get("default_backend", {})
     out = []
-    for load, r in res["results"].items():
+    for load, r in results.items():
         parts = []
         for name, goal in STREAM_GOALS_US:
             backend = default.get(name, "numpy")
@@ -377,7 +391,7 @@ def stream_summary(res: dict[str, Any]) -> str:
                 f"{goal:.0f}, {'met' if p99 <= goal else 'missed'})"
             )
         out.append(f"{load}: " + ", ".join(parts))
-    return "default backend p99 " + "; ".join(out)
+    return "; ".join(out)
 
 
 LIVE_CONDITIONS = {"quiet": "as is (no burner)", "cpu_burner": "+ CPU burner"}
@@ -1112,10 +1126,29 @@ def fewshot_choose(res: dict[str, Any]) -> str:
         "on the default simulated world (a development world), "
         f"fine-tuning on k = {' and '.join(map(str, ks))} labelled grasps with learning rates "
         f"{', '.join(f'{x:g}' for x in lrs)}, scored every 10 epochs on "
-        f"{res['validation_grasps']} other grasps: lr {best['lr']:g} for {best['epochs']} "
+        f"{res['validation_grasps']} other grasps"
+        + (
+            f" of its training split (its {len(res['excluded_test_grasps'])} test grasps "
+            "never used)"
+            if "excluded_test_grasps" in res
+            else ""
+        )
+        + f": lr {best['lr']:g} for {best['epochs']} "
         f"epochs is best (mean validation MAE {mean:.3f} rad; the network without fine-tuning "
         f"{res['k0_mae_rad']:.3f} rad)"
     )
+
+
+def calibration_dev(res: dict[str, Any]) -> str:
+    """benchmarks/results/calibrate_pretrained.json: the shipped std's coverage on each
+    development set with the corpus-validation fit it replaced and with the fit on them."""
+    parts = [
+        f"{name} ({r['grasps']} grasps) 68 % covers {100 * r['before'][0]:.1f} % -> "
+        f"{100 * r['after'][0]:.1f} %, 95 % covers {100 * r['before'][1]:.1f} % -> "
+        f"{100 * r['after'][1]:.1f} %"
+        for name, r in res["sets"].items()
+    ]
+    return f"`{res['command']}`: " + "; ".join(parts)
 
 
 def length_batches_summary(res: dict[str, Any]) -> str:
@@ -1172,6 +1205,7 @@ RENDERERS: dict[str, tuple[str, Callable[[dict[str, Any]], str]]] = {
         script_table("twin_live_vs_offline", "twin_live_vs_offline"),
     ),
     "fewshot.table": ("benchmarks/results/", script_table("fewshot", "fewshot")),
+    "calibration.dev": ("benchmarks/results/calibrate_pretrained", calibration_dev),
     "uncertainty.table": ("benchmarks/results/", script_table("uncertainty", "uncertainty")),
     "cycles.summary": ("docs/results/cycles/", cycles_summary),
     "cycles.dataset": ("docs/results/cycles/", cycles_dataset),
@@ -1182,6 +1216,7 @@ RENDERERS: dict[str, tuple[str, Callable[[dict[str, Any]], str]]] = {
     "live.analytical": ("live_ticks_analytical", live_table),
     "live.gripstate": ("live_ticks_gripstate", live_table),
     "bench.stream": ("bench_stream", stream_table),
+    "bench.stream.blocked": ("bench_stream", lambda r: stream_table(r, "results_blocked")),
     "paper.table": ("paper", table),
     "paper.findings": ("paper", findings),
     "paper.protocol": ("paper", protocol),
@@ -1200,6 +1235,10 @@ RENDERERS: dict[str, tuple[str, Callable[[dict[str, Any]], str]]] = {
     "ablation_full.comparison": ("ablation_full", ablation_comparison),
     "ablation_full.command": ("ablation_full", ablation_command),
     "ablation_full.goals": ("ablation_full", ablation_goals),
+    # gripstate against the analytical model by object at the presets' epochs (--splits object)
+    "ablation_full_object.comparison": ("ablation_full_object", ablation_comparison),
+    "ablation_full_object.command": ("ablation_full_object", ablation_command),
+    "ablation_full_object.goals": ("ablation_full_object", ablation_goals),
 }
 
 

@@ -134,3 +134,36 @@ def test_a_rerun_paper_network_keeps_its_paired_goal_unless_a_carried_one_is_bet
     assert w["summary"]["methods"]["entire-hand k=48"]["mae_rad"] == 0.12
     assert g["best_paper"] == expect
     assert (g["k12_vs_best_paper48"] is paired) == (expect == "entire-hand k=48")
+
+
+def test_a_row_carried_twice_keeps_the_run_it_came_from_and_the_table_names_each(tmp_path):
+    fs = _fewshot()
+    first = {"file": "first.json", "pretrained": {"corpus_fingerprint": "older"}}
+    old = {
+        "pretrained": {"corpus_fingerprint": "same"},
+        "worlds": {"w": {"paper_epochs": 100, "scratch_epochs": 60,
+                         "seconds": {"scratch k=12": 2.0},
+                         "carried_seconds": {"equal-finger": 10.0},
+                         "summary": {"methods": {
+                             "equal-finger k=48": {**_row(0.12, 0.01), "carried_from": first},
+                             "scratch k=12": _row(0.16, 0.02)}, "goals": {}}}},
+    }  # fmt: skip
+    path = tmp_path / "old.json"
+    path.write_text(json.dumps(old))
+    doc = {"pretrained": {"corpus_fingerprint": "same"},
+           "worlds": {"w": {"pool": 48, "paper_epochs": 100, "scratch_epochs": 60,
+                            "folds_used": 5, "folds": 5, "finetune": {"epochs": 40},
+                            "coverage": {}, "summary": {
+                                "methods": {"analytical": _row(0.3, 0.02),
+                                            "pretrained k=12": _row(0.10, 0.01)},
+                                "goals": {}}}}}  # fmt: skip
+    fs.carry_baselines(doc, path)
+    m = doc["worlds"]["w"]["summary"]["methods"]
+    assert m["equal-finger k=48"]["carried_from"]["file"] == "first.json"
+    assert m["scratch k=12"]["carried_from"]["file"] == str(path)
+    assert doc["worlds"]["w"]["carried_seconds"] == {"equal-finger": 10.0, "scratch k=12": 2.0}
+    (tmp_path / "new.json").write_text(json.dumps(doc))
+    out = fs.table(tmp_path / "new.json")
+    assert "equal-finger copied from an earlier run (`first.json`, pretrained corpus older)" in out
+    assert f"scratch copied from an earlier run (`{path}`, pretrained corpus same)" in out
+    assert "do not depend on the fine-tuning schedule" in out

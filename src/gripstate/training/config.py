@@ -328,7 +328,8 @@ def _finetune() -> RunConfig:
     # the network comes from the initial run; this is the schedule. Its learning rate and
     # epochs were chosen on validation data by `python benchmarks/fewshot.py --choose
     # out/default` (the default world, a development world, never a held-out one; k = 3 and 12
-    # labelled grasps, lr 3e-4 / 1e-3 / 3e-3, scored every 10 epochs on 36 other grasps:
+    # labelled grasps, lr 3e-4 / 1e-3 / 3e-3, scored every 10 epochs on 36 other grasps of
+    # the default experiment's training split, its test grasps never used:
     # benchmarks/results/fewshot_choose.json, which a test holds this preset to). No
     # validation split: with 3..48 grasps a held-back grasp is worth more as training data, so
     # the number of epochs is fixed, and the std keeps the initial network's calibration.
@@ -336,7 +337,7 @@ def _finetune() -> RunConfig:
         name="finetuned",
         network=_pretrained("analytical").network,
         train=TrainConfig(
-            epochs=20,
+            epochs=40,
             lr=0.0003,
             weight_decay=1e-5,
             batch_size=8,

@@ -4,7 +4,9 @@ Times ``stream().step(g, c)`` (one 50 Hz sample of the whole hand) for the open-
 analytical estimators and for the equal-finger, entire-hand and gripstate networks on each
 backend (torch eager, NumPy, Numba, ONNX Runtime). The streams are stepped in turn on the same
 samples (round robin, so a burst of load hits every backend alike), over whole grasps with a
-``reset()`` between grasps (not timed). Prints p50 / p99 in microseconds and the ratio of the
+``reset()`` between grasps (not timed); with ``--order both`` (default) also one stream's
+steps back to back (``blocked``: issue 10's own protocol, caches warm), the two orders
+alternating pass by pass. Prints p50 / p99 in microseconds and the ratio of the
 eager torch step to each backend; with ``--load both`` (default) once on the machine as it is
 and once with a CPU-burning process started by the script (a busy loop, one per
 ``--burners``), which is what a live loop meets when a training job shares the machine.
@@ -20,7 +22,8 @@ shipped pretrained network (its own weights; it has the analytical model inside,
 export does not take, so it has no ONNX Runtime row).
 
     python benchmarks/bench_stream.py [--steps 3000] [--repeats 5] [--load quiet|burner|both]
-        [--torch-threads 1] [--json docs/results/bench_stream.json]
+        [--order interleaved|blocked|both] [--torch-threads 1]
+        [--json docs/results/bench_stream.json]
 """
 
 from __future__ import annotations
@@ -99,6 +102,51 @@ def measure(streams: dict, g: np.ndarray, c: np.ndarray, steps: int, warmup: int
     return times
 
 
+def measure_blocked(streams: dict, g: np.ndarray, c: np.ndarray, steps: int, warmup: int) -> dict:
+    """Consecutive steps of one stream at a time (issue 10's protocol: ``warmup`` steps, then
+    ``steps`` timed, before the next stream), so its code and weights stay in the CPU caches;
+    returns ``key -> step times (steps,) in us``."""
+    N, T = g.shape[:2]
+    times = {k: np.empty(steps) for k in streams}
+    clock = time.perf_counter_ns
+    for k, s in streams.items():
+        out = times[k]
+        for i in range(-warmup, steps):
+            n, t = divmod(i % (N * T), T)
+            if t == 0:
+                s.reset()
+            gi, ci = g[n, t], c[n, t]
+            t0 = clock()
+            s.step(gi, ci)
+            dt = clock() - t0
+            if i >= 0:
+                out[i] = dt / 1e3
+    return times
+
+
+def summarise(streams: dict, passes: list[dict], repeats: int) -> dict:
+    """Median over passes of each stream's p50 and p99 (us), the p99 range, the ratio of the
+    eager step to each backend."""
+    res: dict = {"load_average_1min": os.getloadavg()[0], "repeats": repeats}
+    for name, b in streams:
+        p50 = [float(np.percentile(t[(name, b)], 50)) for t in passes]
+        p99 = [float(np.percentile(t[(name, b)], 99)) for t in passes]
+        res[f"{name}/{b}"] = {
+            "estimator": name,
+            "backend": b,
+            "p50_us": float(np.median(p50)),
+            "p99_us": float(np.median(p99)),
+            "p99_us_range": [min(p99), max(p99)],
+            "p99_us_passes": p99,
+        }
+    for r in (r for r in res.values() if isinstance(r, dict)):
+        eager = res.get(f"{r['estimator']}/torch")
+        if eager is not None:
+            r["eager_over_p50"] = eager["p50_us"] / r["p50_us"]
+            r["eager_over_p99"] = eager["p99_us"] / r["p99_us"]
+    return res
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=3000, help="timed steps per stream")
@@ -110,6 +158,11 @@ def main() -> None:
         help="timed passes per load; p50/p99 are the median over passes, with their range",
     )  # fmt: skip
     ap.add_argument("--torch-threads", type=int, default=1, help="torch threads (eager)")
+    ap.add_argument(
+        "--order", choices=("interleaved", "blocked", "both"), default="both",
+        help="interleaved: every stream steps each sample in turn (cold caches, as in a live "
+        "loop); blocked: one stream's steps back to back (warm, issue 10's protocol)",
+    )  # fmt: skip
     ap.add_argument("--run", action="append", default=[], help="NAME=PATH: a run folder")
     ap.add_argument("--json", type=Path, default=None, help="also write the results here")
     args = ap.parse_args()
@@ -146,71 +199,26 @@ def main() -> None:
         default[name] = est.stream("auto").backend  # what live and predict use
 
     loads = ["quiet", "burner"] if args.load == "both" else [args.load]
+    orders = ["interleaved", "blocked"] if args.order == "both" else [args.order]
     results: dict = {}
+    blocked: dict = {}
     for load in loads:
         procs = start_burners(args.burners) if load == "burner" else []
-        passes = []
+        passes: dict[str, list] = {o: [] for o in orders}
         try:
             time.sleep(0.5 if procs else 0.0)
             for _ in range(args.repeats):  # a p99 of 3000 steps moves by ~20 % between passes
-                passes.append(measure(streams, g, c, args.steps, args.warmup))
+                for o in orders:  # the two orders alternate, so load changes hit both alike
+                    fn = measure if o == "interleaved" else measure_blocked
+                    passes[o].append(fn(streams, g, c, args.steps, args.warmup))
         finally:
             stop(procs)
-        res = {"load_average_1min": os.getloadavg()[0], "repeats": args.repeats}
-        for name, b in streams:
-            p50 = [float(np.percentile(t[(name, b)], 50)) for t in passes]
-            p99 = [float(np.percentile(t[(name, b)], 99)) for t in passes]
-            res[f"{name}/{b}"] = {
-                "estimator": name,
-                "backend": b,
-                "p50_us": float(np.median(p50)),
-                "p99_us": float(np.median(p99)),
-                "p99_us_range": [min(p99), max(p99)],
-                "p99_us_passes": p99,
-            }
-        rows = [r for r in res.values() if isinstance(r, dict)]
-        for r in rows:
-            eager = res.get(f"{r['estimator']}/torch")
-            if eager is not None:
-                r["eager_over_p50"] = eager["p50_us"] / r["p50_us"]
-                r["eager_over_p99"] = eager["p99_us"] / r["p99_us"]
-        results[load] = res
-        label = "quiet" if load == "quiet" else f"{args.burners} CPU burner(s) running"
-        print(
-            f"\nstream().step, {args.repeats} passes of {args.steps} steps after {args.warmup} "
-            f"warm-up (median over passes; p99 range in brackets), {label}, "
-            f"{os.cpu_count()} cores (load average {res['load_average_1min']:.1f}), "
-            f"torch eager with {args.torch_threads} thread(s)"
-        )
-        print(
-            f"{'estimator':<14}{'backend':<13}{'p50 us':>9}{'p99 us':>9}{'p99 range':>17}"
-            f"{'eager/this p50':>16}{'p99':>7}"
-        )
-        for r in rows:
-            ratio = (
-                f"{r['eager_over_p50']:>15.1f}x{r['eager_over_p99']:>6.1f}x"
-                if "eager_over_p50" in r
-                else ""
+        for o in orders:
+            (results if o == "interleaved" else blocked)[load] = summarise(
+                streams, passes[o], args.repeats
             )
-            lo, hi = r["p99_us_range"]
-            print(
-                f"{r['estimator']:<14}{r['backend']:<13}{r['p50_us']:>9.1f}"
-                f"{r['p99_us']:>9.1f}{f'[{lo:.0f}, {hi:.0f}]':>17}{ratio}"
-            )
-        goals = [("entire-hand", 50.0), ("gripstate", 150.0)]
-        for name, goal in goals:
-            best = min(
-                (r for r in rows if r["estimator"] == name and r["backend"] != "torch"),
-                key=lambda r: r["p99_us"],
-            )
-            auto = res[f"{name}/{default[name]}"]
-            lo, hi = auto["p99_us_range"]
-            print(
-                f"goal {name} p99 <= {goal:.0f} us: default ({default[name]}) "
-                f"{auto['p99_us']:.1f} us (passes {lo:.1f}-{hi:.1f}) "
-                f"{'met' if auto['p99_us'] <= goal else 'MISSED'}; best {best['backend']} "
-                f"{best['p99_us']:.1f} us"
-            )
+        for o in orders:
+            report((results if o == "interleaved" else blocked)[load], o, load, args, default)
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         meta = {
@@ -220,14 +228,64 @@ def main() -> None:
             "warmup": args.warmup,
             "burners": args.burners,
             "torch_threads": args.torch_threads,
+            "orders": orders,
             "cpu_count": os.cpu_count(),
             "nice": os.nice(0),
             "processor": platform.processor() or platform.machine(),
             "default_backend": default,
             "versions": versions(("gripstate", "numpy", "torch", "numba", "onnxruntime")),
         }
-        args.json.write_text(json.dumps({"meta": meta, "results": results}, indent=2) + "\n")
+        doc = {"meta": meta, "results": results}
+        if blocked:
+            doc["results_blocked"] = blocked
+        args.json.write_text(json.dumps(doc, indent=2) + "\n")
         print(f"\nwrote {args.json}")
+
+
+def report(res: dict, order: str, load: str, args: argparse.Namespace, default: dict) -> None:
+    """Print one (order, load) table and the goals."""
+    rows = [r for r in res.values() if isinstance(r, dict)]
+    label = "quiet" if load == "quiet" else f"{args.burners} CPU burner(s) running"
+    how = (
+        "every stream in turn at each sample"
+        if order == "interleaved"
+        else "one stream's steps back to back"
+    )
+    print(
+        f"\nstream().step, {how}: {args.repeats} passes of {args.steps} steps after {args.warmup} "
+        f"warm-up (median over passes; p99 range in brackets), {label}, "
+        f"{os.cpu_count()} cores (load average {res['load_average_1min']:.1f}), "
+        f"torch eager with {args.torch_threads} thread(s)"
+    )
+    print(
+        f"{'estimator':<14}{'backend':<13}{'p50 us':>9}{'p99 us':>9}{'p99 range':>17}"
+        f"{'eager/this p50':>16}{'p99':>7}"
+    )
+    for r in rows:
+        ratio = (
+            f"{r['eager_over_p50']:>15.1f}x{r['eager_over_p99']:>6.1f}x"
+            if "eager_over_p50" in r
+            else ""
+        )
+        lo, hi = r["p99_us_range"]
+        print(
+            f"{r['estimator']:<14}{r['backend']:<13}{r['p50_us']:>9.1f}"
+            f"{r['p99_us']:>9.1f}{f'[{lo:.0f}, {hi:.0f}]':>17}{ratio}"
+        )
+    goals = [("entire-hand", 50.0), ("gripstate", 150.0)]
+    for name, goal in goals:
+        best = min(
+            (r for r in rows if r["estimator"] == name and r["backend"] != "torch"),
+            key=lambda r: r["p99_us"],
+        )
+        auto = res[f"{name}/{default[name]}"]
+        lo, hi = auto["p99_us_range"]
+        print(
+            f"goal {name} p99 <= {goal:.0f} us: default ({default[name]}) "
+            f"{auto['p99_us']:.1f} us (passes {lo:.1f}-{hi:.1f}) "
+            f"{'met' if auto['p99_us'] <= goal else 'MISSED'}; best {best['backend']} "
+            f"{best['p99_us']:.1f} us"
+        )
 
 
 if __name__ == "__main__":

@@ -367,7 +367,8 @@ STREAM_GOALS_US = (("entire-hand", 50.0), ("gripstate", 150.0))  # issue 10, p99
 def stream_summary(res: dict[str, Any]) -> str:
     """One line: the default backend's p99 against issue 10's goals, both loads, for the
     streams stepped in turn (cold caches) and, when measured, back to back (warm)."""
-    text = "default backend p99 " + _stream_goals(res, res["results"])
+    text = "default backend p99, every stream stepped in turn at each sample (cold caches, the "
+    text += "live loop's case): " + _stream_goals(res, res["results"])
     if "results_blocked" in res:
         text += (
             "; with one stream's steps back to back (its caches warm, issue 10's own protocol) "
@@ -387,7 +388,7 @@ def _stream_goals(res: dict[str, Any], results: dict[str, Any]) -> str:
             p99 = row["p99_us"]
             lo, hi = row.get("p99_us_range", (p99, p99))
             parts.append(
-                f"{name} ({backend}) {p99:.0f} µs over passes {lo:.0f}-{hi:.0f} (goal "
+                f"{name} ({backend}) {p99:.1f} µs over passes {lo:.0f}-{hi:.0f} (goal "
                 f"{goal:.0f}, {'met' if p99 <= goal else 'missed'})"
             )
         out.append(f"{load}: " + ", ".join(parts))

@@ -235,7 +235,9 @@ def main() -> None:
             "default_backend": default,
             "versions": versions(("gripstate", "numpy", "torch", "numba", "onnxruntime")),
         }
-        doc = {"meta": meta, "results": results}
+        doc: dict = {"meta": meta}
+        if results:
+            doc["results"] = results
         if blocked:
             doc["results_blocked"] = blocked
         args.json.write_text(json.dumps(doc, indent=2) + "\n")

@@ -82,6 +82,10 @@ def main() -> None:
 
     pre = load_estimator("pretrained")
     old = pre.calibration
+    if old is not None and str(old.info.get("fitted_on", "")).startswith("development worlds"):
+        # already refitted here: "before" is the corpus fit that the refit replaced
+        replaced = old.info.get("replaced")
+        old = Calibration.from_dict(replaced) if replaced else None
     pool, sets = development_pool(args.default, args.dev)
     every = [g for ids in sets.values() for g in ids]
     cal = calibrate(pre, pool, every)

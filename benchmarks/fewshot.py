@@ -433,8 +433,9 @@ def table(json_path: Path) -> str:
                 why.append("the paper networks' rows do not depend on the shipped network")
             if any(k.startswith("scratch") for k in keys):
                 why.append(
-                    "the from-scratch rows do not depend on the fine-tuning schedule, the only "
-                    "change since (same network shape and inputs)" if fp == this_fp else
+                    "the from-scratch rows take only the shipped network's config (the same "
+                    "corpus), not its weights, calibration or the fine-tuning schedule"
+                    if fp == this_fp else
                     "the from-scratch rows used the previous network's shape (the old `cmax` "
                     "rule) and the analytical estimate of that time as an input, not its "
                     "weights, so they would not reproduce exactly today")

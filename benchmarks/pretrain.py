@@ -25,6 +25,10 @@ Run: python benchmarks/pretrain.py --corpus out/corpus/wide_close --corpus-secon
          --corpus out/corpus/wide_cycles --corpus-seconds S2 [--model pretrained] \
          [--epochs N] [--run runs/pretrained] [--ship]
 
+3. the std's calibration on the development worlds: ``--ship`` copies the run's calibration,
+   fitted on the corpus's validation grasps; the shipped one is refitted on the development
+   worlds afterwards by ``benchmarks/calibrate_pretrained.py --write`` (see its docstring).
+
 Without ``--ship`` only the run folder is written (for choosing between variants on
 validation data; see ``benchmarks/fewshot.py --choose``).
 """

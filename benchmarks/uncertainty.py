@@ -81,6 +81,8 @@ def evaluate_set(name, ds, ids, pre, ana, s_ana, joint_names) -> dict:
     diff = M.paired_bootstrap_difference(net["_sums"], net["_counts"], an["_sums"], an["_counts"])
     diff_bl = M.paired_bootstrap_difference(bl["_sums"], bl["_counts"], net["_sums"],
                                             net["_counts"])
+    diff_bl_an = M.paired_bootstrap_difference(bl["_sums"], bl["_counts"], an["_sums"],
+                                               an["_counts"])
     strip = lambda d: {k: v for k, v in d.items() if not k.startswith("_")}  # noqa: E731
     return {
         "set": name,
@@ -91,6 +93,7 @@ def evaluate_set(name, ds, ids, pre, ana, s_ana, joint_names) -> dict:
         "mae": {"pretrained": strip(net), "analytical": strip(an), "blend": strip(bl)},
         "pretrained_minus_analytical": diff,
         "blend_minus_pretrained": diff_bl,
+        "blend_minus_analytical": diff_bl_an,
     }
 
 
@@ -122,13 +125,16 @@ def table(path: Path) -> str:
             "there after scaling: "
             + ", ".join(f"{k} {v['nll']:.3f}" for k, v in cal["sources"].items()) + ").", "",
             "| data | pretrained MAE (rad) | analytical | blend | pretrained - analytical "
-            "[95 %] | blend - pretrained [95 %] |", "|---|---|---|---|---|---|"]
+            "[95 %] | blend - pretrained [95 %] | blend - analytical [95 %] |",
+            "|---|---|---|---|---|---|---|"]
     for name, r in sets.items():
         m, d, b = r["mae"], r["pretrained_minus_analytical"], r["blend_minus_pretrained"]
+        ba = r.get("blend_minus_analytical")
+        cell = f"{ba['difference']:+.3f} [{ba['ci'][0]:+.3f}, {ba['ci'][1]:+.3f}]" if ba else ""
         out.append(f"| {name} | {m['pretrained']['mae_rad']:.3f} | "
                    f"{m['analytical']['mae_rad']:.3f} | {m['blend']['mae_rad']:.3f} | "
                    f"{d['difference']:+.3f} [{d['ci'][0]:+.3f}, {d['ci'][1]:+.3f}] | "
-                   f"{b['difference']:+.3f} [{b['ci'][0]:+.3f}, {b['ci'][1]:+.3f}] |")
+                   f"{b['difference']:+.3f} [{b['ci'][0]:+.3f}, {b['ci'][1]:+.3f}] | {cell} |")
     pc = doc["prior_choice"]
     out += ["", f"Prior chosen on {pc['chosen_on']} ({pc['rule']}): **{pc['choice']}**."]
     return "\n".join(out)
@@ -207,7 +213,8 @@ def main() -> None:
               f"{r['coverage']['pooled'][1]:.3f}; MAE pre {r['mae']['pretrained']['mae_rad']:.4f}"
               f" ana {r['mae']['analytical']['mae_rad']:.4f} "
               f"blend {r['mae']['blend']['mae_rad']:.4f}", flush=True)
-    dev = next(r for n, r in results.items() if n.startswith("default world, training split"))
+    dev_name = next(n for n in results if n.startswith("default world, training split"))
+    dev = results[dev_name]
     choice = "blend" if dev["blend_minus_pretrained"]["ci"][1] < 0 else "network (residual)"
     doc = {
         "benchmark": "benchmarks/uncertainty.py",
@@ -215,7 +222,7 @@ def main() -> None:
         "calibration": json.loads((PRETRAINED_DIR / "calibration.json").read_text()),
         "analytical_std_rad": s_ana.tolist(),
         "prior_choice": {
-            "chosen_on": "default world, training split (dev)",  # as before the --dev sets
+            "chosen_on": dev_name,
             "rule": "blend only if its paired 95 % interval against the network lies below 0",
             "choice": choice,
         },

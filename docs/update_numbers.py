@@ -332,6 +332,8 @@ def stream_table(res: dict[str, Any], which: str = "results") -> str:
     """benchmarks/bench_stream.py's JSON: p50 / p99 per estimator and backend, both loads;
     ``which`` is ``results`` (streams stepped in turn at each sample) or ``results_blocked``
     (one stream's steps back to back)."""
+    if which not in res:
+        raise KeyError(f"docs/results/bench_stream.json has no {which!r}: rerun with --order both")
     results = res[which]
     loads = [k for k in ("quiet", "burner") if k in results]
     head = "| estimator | backend | " + " | ".join(
@@ -367,14 +369,18 @@ STREAM_GOALS_US = (("entire-hand", 50.0), ("gripstate", 150.0))  # issue 10, p99
 def stream_summary(res: dict[str, Any]) -> str:
     """One line: the default backend's p99 against issue 10's goals, both loads, for the
     streams stepped in turn (cold caches) and, when measured, back to back (warm)."""
-    text = "default backend p99, every stream stepped in turn at each sample (cold caches, the "
-    text += "live loop's case): " + _stream_goals(res, res["results"])
-    if "results_blocked" in res:
-        text += (
-            "; with one stream's steps back to back (its caches warm, issue 10's own protocol) "
-            + _stream_goals(res, res["results_blocked"])
+    parts = []
+    if "results" in res:
+        parts.append(
+            "every stream stepped in turn at each sample (cold caches, the live loop's case, "
+            "where the goals are read): " + _stream_goals(res, res["results"])
         )
-    return text
+    if "results_blocked" in res:
+        parts.append(
+            "for reference, one stream's steps back to back (its caches warm, issue 10's own "
+            "protocol): " + _stream_goals(res, res["results_blocked"])
+        )
+    return "default backend p99, " + "; ".join(parts)
 
 
 def _stream_goals(res: dict[str, Any], results: dict[str, Any]) -> str:
@@ -388,7 +394,8 @@ def _stream_goals(res: dict[str, Any], results: dict[str, Any]) -> str:
             p99 = row["p99_us"]
             lo, hi = row.get("p99_us_range", (p99, p99))
             parts.append(
-                f"{name} ({backend}) {p99:.1f} µs over passes {lo:.0f}-{hi:.0f} (goal "
+                f"{name} ({backend}) {p99:.{2 if abs(p99 - goal) < 0.5 else 1}f} µs over "
+                f"passes {lo:.0f}-{hi:.0f} (goal "
                 f"{goal:.0f}, {'met' if p99 <= goal else 'missed'})"
             )
         out.append(f"{load}: " + ", ".join(parts))
@@ -1152,6 +1159,24 @@ def calibration_dev(res: dict[str, Any]) -> str:
     return f"`{res['command']}`: " + "; ".join(parts)
 
 
+def calibration_unseen(res: dict[str, Any]) -> str:
+    """benchmarks/results/uncertainty.json against uncertainty_corpus_calibration.json (the
+    same script with the std calibrated on the corpus's validation grasps): coverage on the
+    sets neither fit used, the default world's test split and the held-out worlds."""
+    before = res["uncertainty_corpus_calibration"]["sets"]
+    after = res["uncertainty"]["sets"]
+    parts = []
+    for name, r in after.items():
+        if not (name.startswith("held-out") or name.startswith("default world, test")):
+            continue
+        b, a = before[name]["coverage"]["pooled"], r["coverage"]["pooled"]
+        parts.append(
+            f"{name.replace('held-out: ', '')} 68 % {100 * b[0]:.1f} % -> {100 * a[0]:.1f} %, "
+            f"95 % {100 * b[1]:.1f} % -> {100 * a[1]:.1f} %"
+        )
+    return "; ".join(parts)
+
+
 def length_batches_summary(res: dict[str, Any]) -> str:
     """benchmarks/results/length_batches.json: one epoch of the pretrained preset with random
     and with length-grouped minibatches, quiet and beside a CPU burner."""
@@ -1207,6 +1232,7 @@ RENDERERS: dict[str, tuple[str, Callable[[dict[str, Any]], str]]] = {
     ),
     "fewshot.table": ("benchmarks/results/", script_table("fewshot", "fewshot")),
     "calibration.dev": ("benchmarks/results/calibrate_pretrained", calibration_dev),
+    "calibration.unseen": ("benchmarks/results/", calibration_unseen),
     "uncertainty.table": ("benchmarks/results/", script_table("uncertainty", "uncertainty")),
     "cycles.summary": ("docs/results/cycles/", cycles_summary),
     "cycles.dataset": ("docs/results/cycles/", cycles_dataset),

@@ -166,4 +166,4 @@ def test_a_row_carried_twice_keeps_the_run_it_came_from_and_the_table_names_each
     out = fs.table(tmp_path / "new.json")
     assert "equal-finger copied from an earlier run (`first.json`, pretrained corpus older)" in out
     assert f"scratch copied from an earlier run (`{path}`, pretrained corpus same)" in out
-    assert "do not depend on the fine-tuning schedule" in out
+    assert "not its weights, calibration or the fine-tuning schedule" in out

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 
 def test_the_loss_plot_of_a_negative_log_likelihood_keeps_every_epoch(tmp_path):
     # a variance head's Gaussian NLL goes below 0; a log axis would drop those epochs with a
@@ -16,3 +18,13 @@ def test_the_loss_plot_of_a_negative_log_likelihood_keeps_every_epoch(tmp_path):
         warnings.simplefilter("error")
         _plot(tmp_path / "loss.png", hist, "nll")
     assert (tmp_path / "loss.png").stat().st_size > 1000
+
+
+@pytest.mark.parametrize(
+    "losses, scale",
+    [([0.4, 0.2, 0.1], "log"), ([0.4, -0.2, 0.1], "linear"), ([-0.1, -0.2], "linear")],
+)
+def test_the_loss_axis_is_linear_once_a_loss_is_not_positive(losses, scale):
+    from gripstate.training.train import loss_axis
+
+    assert loss_axis(losses)[0] == scale

@@ -439,6 +439,17 @@ def _load_checkpoint(out: Path, model, opt, gen, resolved) -> FitState:
     return s
 
 
+def loss_axis(losses: list[float]) -> tuple[str, str]:
+    """(y scale, label) of the loss plot: log while every loss is positive; linear once one
+    is not (a variance head's Gaussian negative log-likelihood goes below zero, and a log
+    axis would drop those epochs)."""
+    a = np.asarray(losses, dtype=np.float64)
+    a = a[np.isfinite(a)]
+    if a.size and np.all(a > 0):
+        return "log", "loss (normalised)"
+    return "linear", "loss (normalised; NLL, can be < 0)"
+
+
 def _plot(path: Path, history: dict[str, list], title: str) -> None:
     import matplotlib
 
@@ -450,16 +461,8 @@ def _plot(path: Path, history: dict[str, list], title: str) -> None:
     if history["eval_epoch"]:
         ax[0].plot(history["eval_epoch"], history["val_loss"], label="validation", lw=1)
         ax[1].plot(history["eval_epoch"], history["val_mae_rad"], color="C1", lw=1)
-    losses = np.asarray(history["train_loss"] + history["val_loss"], dtype=np.float64)
-    # a Gaussian negative log-likelihood (networks with a variance head) goes below zero:
-    # then a linear axis, since a log one would drop those epochs
-    positive = bool(losses.size) and bool(np.all(losses[np.isfinite(losses)] > 0))
-    ax[0].set(
-        xlabel="epoch",
-        ylabel="loss (normalised)" if positive else "loss (normalised; NLL, can be < 0)",
-        yscale="log" if positive else "linear",
-        title=title,
-    )
+    scale, label = loss_axis(history["train_loss"] + history["val_loss"])
+    ax[0].set(xlabel="epoch", ylabel=label, yscale=scale, title=title)
     ax[1].set(xlabel="epoch", ylabel="validation MAE (rad)", yscale="log")
     ax[0].legend()
     for a in ax:

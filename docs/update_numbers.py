@@ -1177,6 +1177,27 @@ def calibration_unseen(res: dict[str, Any]) -> str:
     return "; ".join(parts)
 
 
+def residual_choice(res: dict[str, Any]) -> str:
+    """benchmarks/results/residual_choice.json (compare_residual.py): the shipped residual
+    network against pretrained-plain on the development sets, per set and pooled."""
+    parts = [
+        f"{name} {r['plain_mae_rad']:.3f} vs {r['residual_mae_rad']:.3f} rad, difference "
+        f"{r['plain_minus_residual']['difference']:+.3f} {_dci(r['plain_minus_residual']['ci'])}"
+        for name, r in res["sets"].items()
+    ]
+    pooled = res["pooled"]["plain_minus_residual"]
+    run = res["plain_run"]
+    return (
+        f"`{res['command']}` (pretrained-plain: {run['epochs_done']} epochs in "
+        f"{run['seconds']:.0f} s, best validation MAE {run['best_val_mae_rad']:.3f} rad): "
+        "plain vs residual whole-motion MAE, "
+        + "; ".join(parts)
+        + f"; pooled {pooled['difference']:+.3f} {_dci(pooled['ci'])} "
+        f"({res['pooled']['verdict_plain_better']}); by the rule ({res['rule']}): "
+        f"**{res['choice']}**"
+    )
+
+
 def length_batches_summary(res: dict[str, Any]) -> str:
     """benchmarks/results/length_batches.json: one epoch of the pretrained preset with random
     and with length-grouped minibatches, quiet and beside a CPU burner."""
@@ -1233,6 +1254,7 @@ RENDERERS: dict[str, tuple[str, Callable[[dict[str, Any]], str]]] = {
     "fewshot.table": ("benchmarks/results/", script_table("fewshot", "fewshot")),
     "calibration.dev": ("benchmarks/results/calibrate_pretrained", calibration_dev),
     "calibration.unseen": ("benchmarks/results/", calibration_unseen),
+    "residual.choice": ("benchmarks/results/residual_choice", residual_choice),
     "uncertainty.table": ("benchmarks/results/", script_table("uncertainty", "uncertainty")),
     "cycles.summary": ("docs/results/cycles/", cycles_summary),
     "cycles.dataset": ("docs/results/cycles/", cycles_dataset),

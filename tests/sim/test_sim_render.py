@@ -122,3 +122,34 @@ def test_render_draws_the_object_the_dataset_kept_after_a_physics_redraw(tmp_pat
     )
     assert r.returncode == 0, r.stderr
     assert "redraw 1" in r.stdout
+
+
+KNOWN = """
+import gripstate.sim.experiment as ex
+import gripstate.sim.render as r
+seen = []
+def no_simulation(*a, **k):
+    raise AssertionError("simulated to learn a redraw the caller gave")
+r.simulate_grasp = no_simulation
+place = r.place_object
+def spy(config, hand, plan, redraw=0):
+    seen.append(redraw)
+    return place(config, hand, plan, redraw)
+r.place_object = spy
+cfg = ex.ExperimentConfig(objects=("soda_can",), grasps_per_object=1)
+r.render_grasp({out!r}, cfg, "soda_can-1", fps=4, width=160, height=120, physics_redraws=2)
+print("redraw", seen[-1])
+"""
+
+
+def test_render_takes_a_known_redraw_without_simulating_the_grasp_first(tmp_path, backend):
+    env = {**os.environ, "MUJOCO_GL": backend, "PYOPENGL_PLATFORM": backend}
+    r = subprocess.run(
+        [sys.executable, "-c", KNOWN.format(out=str(tmp_path / "x.png"))],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 0, r.stderr
+    assert "redraw 2" in r.stdout

@@ -126,6 +126,7 @@ def render_grasp(
     camera: str = "side",
     speed: float = 1.0,
     overwrite: bool = False,
+    physics_redraws: int | None = None,
 ) -> dict[str, Any]:
     """Simulate one grasp of the experiment and write what a camera sees.
 
@@ -139,6 +140,8 @@ def render_grasp(
         camera: a camera of the scene: ``"side"`` or ``"top"``.
         speed: simulated seconds per second of video (2 = twice as fast).
         overwrite: replace an earlier output of render (see :func:`check_render_out`).
+        physics_redraws: the grasp's ``physics_redraws`` in the dataset's record (0 when it
+            has none), when the caller has it; None simulates the grasp once first to learn it.
     Returns:
         ``{"files": [...], "frames": n, "grasp": id, "object": name, "duration_s": ...}``.
     """
@@ -161,7 +164,9 @@ def render_grasp(
     w = plan.world
     # the dataset's grasp: one that the physics blew up in was simulated again with its object
     # redrawn (simulate_grasp), so learn which draw the dataset kept, and render that one
-    redraw = simulate_grasp(config, hand, plan).info.get("physics_redraws", 0)
+    redraw = physics_redraws
+    if redraw is None:
+        redraw = simulate_grasp(config, hand, plan).info.get("physics_redraws", 0)
     obj, model, _ = place_object(config, hand, plan, redraw)
     try:
         model.camera(camera)

@@ -1177,6 +1177,17 @@ def calibration_unseen(res: dict[str, Any]) -> str:
     return "; ".join(parts)
 
 
+def reproduce_load(res: dict[str, Any]) -> str:
+    """benchmarks/results/reproduce_load.json: reproduce --quick quiet and beside a burner."""
+    b, m = res["best_seconds"], res["meta"]
+    return (
+        f"best of {m['repeats']}: quiet {b['quiet']:.1f} s, beside {m['burners']} CPU burner "
+        f"{b['burner']:.1f} s, {res['ratio']:.2f}x (goal <= {res['goal_ratio']:g}x, "
+        f"{res['goal']}; load average {m['load_average_1_5_15_before'][0]:.1f} before, "
+        f"nice {m['nice']})"
+    )
+
+
 def residual_choice(res: dict[str, Any]) -> str:
     """benchmarks/results/residual_choice.json (compare_residual.py): the shipped residual
     network against pretrained-plain on the development sets, per set and pooled."""
@@ -1255,6 +1266,7 @@ RENDERERS: dict[str, tuple[str, Callable[[dict[str, Any]], str]]] = {
     "calibration.dev": ("benchmarks/results/calibrate_pretrained", calibration_dev),
     "calibration.unseen": ("benchmarks/results/", calibration_unseen),
     "residual.choice": ("benchmarks/results/residual_choice", residual_choice),
+    "bench.reproduce_load": ("benchmarks/results/reproduce_load", reproduce_load),
     "uncertainty.table": ("benchmarks/results/", script_table("uncertainty", "uncertainty")),
     "cycles.summary": ("docs/results/cycles/", cycles_summary),
     "cycles.dataset": ("docs/results/cycles/", cycles_dataset),

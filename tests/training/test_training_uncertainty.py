@@ -2,6 +2,7 @@
 shipped pretrained network, and the CLI (qstd_* columns, train --init)."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -145,6 +146,22 @@ def test_pretrained_resolves_by_name_or_says_what_is_missing(tmp_path, make_synt
     assert np.isfinite(q[v]).all() and (std[v] > 0).all()
     size = sum(p.stat().st_size for p in PRETRAINED_DIR.iterdir())
     assert size < 3_000_000
+
+
+def test_the_shipped_std_is_the_calibration_the_docs_report():
+    # benchmarks/calibrate_pretrained.py refits the shipped std on the development worlds;
+    # benchmarks/pretrain.py --ship would silently put the corpus fit back: the docs' numbers
+    # (uncertainty.json, calibrate_pretrained.json) are of the calibration shipped
+    if not (PRETRAINED_DIR / "config.json").is_file():
+        pytest.skip("no pretrained network shipped in this checkout")
+    root = Path(__file__).resolve().parents[2] / "benchmarks" / "results"
+    shipped = json.loads((PRETRAINED_DIR / "calibration.json").read_text())
+    refit = json.loads((root / "calibrate_pretrained.json").read_text())
+    reported = json.loads((root / "uncertainty.json").read_text())["calibration"]
+    assert shipped["fitted_on"].startswith("development worlds")
+    assert shipped["source"] == refit["source"] == reported["source"]
+    assert np.allclose(shipped["scale"], refit["scale"])
+    assert np.allclose(shipped["scale"], reported["scale"])
 
 
 def test_cli_predict_writes_qstd_and_train_init_fine_tunes(tiny_run, tmp_path):

@@ -194,6 +194,11 @@ def test_a_tick_that_leaves_the_joint_limits_is_flagged_and_gets_no_truth(tmp_pa
         twin.data.qpos[adr] = saved
     w.close()
     assert w.physics_failures == 1 and twin.physics_failure() is None
+    from gripstate.scripts.hardware import physics_failure_warning
+
+    said = physics_failure_warning(w, path)
+    assert said is not None and "1 control tick(s)" in said and str(path) in said
+    assert physics_failure_warning(None, path) is None
     truth = read_truth(path)
     assert np.flatnonzero(~truth.valid).tolist() == [49]  # line of step 50
     assert truth.q[49, 1, 0] == -0.5 and np.all(np.isnan(truth.q_valid[49]))

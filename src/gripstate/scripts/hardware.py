@@ -303,14 +303,21 @@ def _serve_physics(
             pass
         finally:
             server.stop()
-            failures = 0 if server.truth is None else server.truth.physics_failures
-            if failures:
-                console.print(
-                    f"warning: {failures} control tick(s) of the physics left the hand's joint "
-                    f"limits (a contact blow-up); {truth_path} flags them 'physics_failure' "
-                    "and gives them no truth",
-                    highlight=False,
-                )
+            warning = physics_failure_warning(server.truth, truth_path)
+            if warning:
+                console.print(warning, highlight=False)
+
+
+def physics_failure_warning(truth: object, truth_path: Path) -> str | None:
+    """The line ``serve-sim --physics`` prints at its end when the physics blew up on some
+    control ticks (``truth``: its :class:`~gripstate.sim.twin.TruthWriter`, or None)."""
+    failures = int(getattr(truth, "physics_failures", 0) or 0)
+    if not failures:
+        return None
+    return (
+        f"warning: {failures} control tick(s) of the physics left the hand's joint limits (a "
+        f"contact blow-up); {truth_path} flags them 'physics_failure' and gives them no truth"
+    )
 
 
 @contextlib.contextmanager

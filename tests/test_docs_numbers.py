@@ -328,3 +328,23 @@ def test_cycles_results_tables_are_what_cycles_tables_prints_from_the_committed_
     tables = text.split("## Tables", 1)[1].split("\n## ", 1)[0].strip()
     assert tables == printed, "regenerate: python benchmarks/cycles_tables.py docs/results/cycles"
     assert "goal_grasp_split_300_epochs.json" in printed  # the preset's run is among them
+
+
+def test_stream_renderers_take_either_order_alone():
+    # bench_stream --order blocked (or interleaved) writes only its own results
+    tool = _tool()
+    row = {"estimator": "entire-hand", "backend": "numba", "p50_us": 5.0, "p99_us": 49.996,
+           "p99_us_range": [45.0, 56.0]}  # fmt: skip
+    meta = {"steps": 30, "warmup": 3, "repeats": 1, "nice": 0, "torch_threads": 1,
+            "default_backend": {"entire-hand": "numba", "gripstate": "numba"}}  # fmt: skip
+    part = {"quiet": {"load_average_1min": 0.5, "entire-hand/numba": row,
+                      "gripstate/numba": {**row, "estimator": "gripstate", "p99_us": 151.0}}}
+    blocked = {"meta": meta, "results_blocked": part}
+    text = tool.stream_summary(blocked)
+    assert "back to back" in text and "in turn" not in text
+    assert "entire-hand (numba) 50.00 µs" in text and "(goal 150, missed)" in text
+    assert "| entire-hand | numba |" in tool.stream_table(blocked, "results_blocked")
+    with pytest.raises(KeyError, match="--order both"):
+        tool.stream_table(blocked)
+    interleaved = {"meta": meta, "results": part}
+    assert "back to back" not in tool.stream_summary(interleaved)

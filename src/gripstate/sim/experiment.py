@@ -319,13 +319,14 @@ def limit_violation(hand: Hand, q: np.ndarray) -> tuple[int, str] | None:
     Such a sample is a contact blow-up of the physics (the object pushed through a finger for
     a frame), not a pose of the hand."""
     m = JOINT_LIMIT_MARGIN_RAD
-    for fi, finger in enumerate(hand.fingers):
-        for ji, j in enumerate(finger.joints):
-            v = q[:, fi, ji]
-            bad = np.flatnonzero(~np.isnan(v) & ((v < j.lower_rad - m) | (v > j.upper_rad + m)))
-            if bad.size:
-                return int(bad[0]), f"{finger.name}{j.name} = {v[bad[0]]:.3f} rad"
-    return None
+    lo, hi = np.array(hand.lower_rad()) - m, np.array(hand.upper_rad()) + m  # (F, J)
+    bad = (q < lo) | (q > hi)  # (T, F, J); NaN (no truth) compares False: never a violation
+    if not bad.any():
+        return None
+    fi, ji = np.argwhere(bad.any(axis=0))[0]  # the first finger, then joint, in hand order
+    t = int(np.flatnonzero(bad[:, fi, ji])[0])
+    finger = hand.fingers[fi]
+    return t, f"{finger.name}{finger.joints[ji].name} = {q[t, fi, ji]:.3f} rad"
 
 
 def _outside_limits(hand: Hand, q: np.ndarray) -> str | None:

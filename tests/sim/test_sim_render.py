@@ -88,10 +88,24 @@ def test_render_replaces_only_its_own_output(tmp_path):
     check_render_out(gif, overwrite=True)
 
 
-REDRAWN = """
+# spies on which object draw render places; {patch} and {call} are each test's own
+SPY = """
 import gripstate.sim.experiment as ex
 import gripstate.sim.render as r
-real, n, seen = ex.camera_ground_truth, [0], []
+seen = []
+{patch}
+place = r.place_object
+def spy(config, hand, plan, redraw=0):
+    seen.append(redraw)
+    return place(config, hand, plan, redraw)
+r.place_object = spy
+cfg = ex.ExperimentConfig(objects=("soda_can",), grasps_per_object=1)
+r.render_grasp({out!r}, cfg, "soda_can-1", fps=4, width=160, height=120{call})
+print("redraw", seen[-1])
+"""
+
+BLOW_UP_FIRST = """
+real, n = ex.camera_ground_truth, [0]
 def blow_up_first(*a):
     q, cam = real(*a)
     n[0] += 1
@@ -100,56 +114,30 @@ def blow_up_first(*a):
         q[3, 1, 0] = -1.0
     return q, cam
 ex.camera_ground_truth = blow_up_first
-place = r.place_object
-def spy(config, hand, plan, redraw=0):
-    seen.append(redraw)
-    return place(config, hand, plan, redraw)
-r.place_object = spy
-cfg = ex.ExperimentConfig(objects=("soda_can",), grasps_per_object=1)
-r.render_grasp({out!r}, cfg, "soda_can-1", fps=4, width=160, height=120)
-print("redraw", seen[-1])
 """
 
-
-def test_render_draws_the_object_the_dataset_kept_after_a_physics_redraw(tmp_path, backend):
-    env = {**os.environ, "MUJOCO_GL": backend, "PYOPENGL_PLATFORM": backend}
-    r = subprocess.run(
-        [sys.executable, "-c", REDRAWN.format(out=str(tmp_path / "x.png"))],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert r.returncode == 0, r.stderr
-    assert "redraw 1" in r.stdout
-
-
-KNOWN = """
-import gripstate.sim.experiment as ex
-import gripstate.sim.render as r
-seen = []
+NO_SIMULATION = """
 def no_simulation(*a, **k):
     raise AssertionError("simulated to learn a redraw the caller gave")
 r.simulate_grasp = no_simulation
-place = r.place_object
-def spy(config, hand, plan, redraw=0):
-    seen.append(redraw)
-    return place(config, hand, plan, redraw)
-r.place_object = spy
-cfg = ex.ExperimentConfig(objects=("soda_can",), grasps_per_object=1)
-r.render_grasp({out!r}, cfg, "soda_can-1", fps=4, width=160, height=120, physics_redraws=2)
-print("redraw", seen[-1])
 """
 
 
-def test_render_takes_a_known_redraw_without_simulating_the_grasp_first(tmp_path, backend):
+def _render_spied(tmp_path, backend, patch: str, call: str = "") -> str:
+    """stdout of a headless subprocess rendering soda_can-1 with ``patch`` applied."""
     env = {**os.environ, "MUJOCO_GL": backend, "PYOPENGL_PLATFORM": backend}
+    script = SPY.format(patch=patch, call=call, out=str(tmp_path / "x.png"))
     r = subprocess.run(
-        [sys.executable, "-c", KNOWN.format(out=str(tmp_path / "x.png"))],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=120,
+        [sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=120
     )
     assert r.returncode == 0, r.stderr
-    assert "redraw 2" in r.stdout
+    return r.stdout
+
+
+def test_render_draws_the_object_the_dataset_kept_after_a_physics_redraw(tmp_path, backend):
+    assert "redraw 1" in _render_spied(tmp_path, backend, BLOW_UP_FIRST)
+
+
+def test_render_takes_a_known_redraw_without_simulating_the_grasp_first(tmp_path, backend):
+    out = _render_spied(tmp_path, backend, NO_SIMULATION, ", physics_redraws=2")
+    assert "redraw 2" in out

@@ -1183,8 +1183,7 @@ def reproduce_load(res: dict[str, Any]) -> str:
     return (
         f"best of {m['repeats']}: quiet {b['quiet']:.1f} s, beside {m['burners']} CPU burner "
         f"{b['burner']:.1f} s, {res['ratio']:.2f}x (goal <= {res['goal_ratio']:g}x, "
-        f"{res['goal']}; load average {m['load_average_1_5_15_before'][0]:.1f} before, "
-        f"nice {m['nice']})"
+        f"{res['goal']}; {_ran(m)})"
     )
 
 

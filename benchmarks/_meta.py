@@ -7,12 +7,15 @@ docs/update_numbers.py renders the README's cells from those files. The scripts 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import platform
 import shlex
+import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -94,3 +97,20 @@ def write_json(
     path.write_text(text + "\n", encoding="utf-8")
     if say:
         print(f"wrote {path}")
+
+
+@contextlib.contextmanager
+def burning(n: int, settle_s: float = 0.5) -> Iterator[list[subprocess.Popen]]:
+    """``n`` CPU-burning processes (a busy loop each, at this process's priority) for the
+    block, what a live loop or a training job meets beside another busy process; waits
+    ``settle_s`` after starting them (when there are any), stops them on the way out."""
+    procs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
+    try:
+        if procs and settle_s:
+            time.sleep(settle_s)
+        yield procs
+    finally:
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            p.wait(timeout=10)

@@ -18,15 +18,13 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import statistics
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 from _corpus import join_corpora
-from _meta import run_meta, write_json
+from _meta import burning, run_meta, write_json
 
 from gripstate.dataset.io import Dataset
 from gripstate.dataset.schema import GRASP
@@ -76,12 +74,7 @@ def main() -> None:
         "padded_ratio": padded["random"] / padded["by_length"],
     }
     for load in ("quiet", "burner"):  # the burner: a busy loop on the other core
-        burner = (
-            subprocess.Popen([sys.executable, "-c", "while True: pass"])
-            if load == "burner"
-            else None
-        )
-        try:
+        with burning(1 if load == "burner" else 0, settle_s=0.0):
             seconds: dict[str, list[float]] = {k: [] for k in cfgs}
             for r in range(args.repeats):
                 for name, cfg in cfgs.items():
@@ -89,10 +82,6 @@ def main() -> None:
                     _epoch(est.model, opt, fit_t, cfg, fit_t.n_targets, aug, gen)
                     seconds[name].append(time.perf_counter() - t)
                     print(f"{load}, repeat {r + 1}: {name} {seconds[name][-1]:.1f} s", flush=True)
-        finally:
-            if burner is not None:
-                burner.terminate()
-                burner.wait(timeout=10)
         med = {k: statistics.median(v) for k, v in seconds.items()}
         res[load] = {
             "epoch_seconds": seconds,

@@ -21,7 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from _meta import run_meta, write_json
+from _meta import burning, run_meta, write_json
 
 GOAL_RATIO = 2.0  # issue 10: under load within 2x the quiet time
 
@@ -49,19 +49,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.repeats):
             for load in ("quiet", "burner"):
-                procs = []
-                if load == "burner":
-                    procs = [
-                        subprocess.Popen([sys.executable, "-c", "while True: pass"])
-                        for _ in range(args.burners)
-                    ]
-                    time.sleep(0.5)
-                try:
+                with burning(args.burners if load == "burner" else 0):
                     s = run_once(Path(tmp) / f"{load}-{r}")
-                finally:
-                    for p in procs:
-                        p.terminate()
-                        p.wait(timeout=10)
                 times[load].append(s)
                 print(f"  {load}: {s:.1f} s", flush=True)
     best = {k: min(v) for k, v in times.items()}

@@ -32,12 +32,12 @@ import argparse
 import json
 import os
 import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+from _meta import burning
 
 BACKENDS = ("torch", "numpy", "numba", "onnxruntime")
 NETWORKS = ("equal-finger", "entire-hand", "gripstate", "pretrained")
@@ -68,18 +68,6 @@ def preset_estimator(name: str, g: np.ndarray, c: np.ndarray):
     est = NetworkEstimator.fitted_to(preset(name).network, ROBOTIQ_3F, batch, seed=0)
     est.name = name
     return est
-
-
-def start_burners(n: int) -> list[subprocess.Popen]:
-    """Busy loops at this process's own priority (they inherit its nice value)."""
-    return [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
-
-
-def stop(procs: list[subprocess.Popen]) -> None:
-    for p in procs:
-        p.terminate()
-    for p in procs:
-        p.wait(timeout=10)
 
 
 def measure(streams: dict, g: np.ndarray, c: np.ndarray, steps: int, warmup: int) -> dict:
@@ -203,16 +191,12 @@ def main() -> None:
     results: dict = {}
     blocked: dict = {}
     for load in loads:
-        procs = start_burners(args.burners) if load == "burner" else []
         passes: dict[str, list] = {o: [] for o in orders}
-        try:
-            time.sleep(0.5 if procs else 0.0)
+        with burning(args.burners if load == "burner" else 0):
             for _ in range(args.repeats):  # a p99 of 3000 steps moves by ~20 % between passes
                 for o in orders:  # the two orders alternate, so load changes hit both alike
                     fn = measure if o == "interleaved" else measure_blocked
                     passes[o].append(fn(streams, g, c, args.steps, args.warmup))
-        finally:
-            stop(procs)
         for o in orders:
             (results if o == "interleaved" else blocked)[load] = summarise(
                 streams, passes[o], args.repeats

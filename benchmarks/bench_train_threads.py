@@ -18,11 +18,10 @@ import os
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 from typing import Any
 
-from _meta import run_meta, write_json
+from _meta import burning, run_meta, write_json
 
 CHILD = """
 import sys, time
@@ -66,24 +65,13 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(args.repeats):
             for load in ("quiet", "burner"):
-                burners = []
-                if load == "burner":
-                    burners = [
-                        subprocess.Popen([sys.executable, "-c", "while True: pass"])
-                        for _ in range(args.burners)
-                    ]
-                    time.sleep(0.5)
-                try:
+                with burning(args.burners if load == "burner" else 0):
                     for n in counts:
                         s = run_once(args.data, args.model, args.epochs, n, f"{tmp}/run")
                         times.setdefault(f"{load}/{n}", []).append(s)
                         print(f"  {load}, {n} thread(s): {s:.2f} s", flush=True)
                         if args.json is not None:  # what was measured survives an interrupt
                             report(times, args, meta, table=False)
-                finally:
-                    for p in burners:
-                        p.terminate()
-                        p.wait(timeout=10)
     report(times, args, meta)
 
 

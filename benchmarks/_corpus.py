@@ -30,12 +30,8 @@ def join_corpora(folders: list[Path]) -> tuple[Dataset, list[Dataset]]:
     parts = [load_dataset(f) for f in folders]
     if len(parts) == 1:
         return parts[0], parts
-    ids = [g for d in parts for g in d.grasp_ids]
     frames = [d.frame for d in parts]
-    if len(set(ids)) != len(ids):
-        names = [f.name for f in folders]
-        if len(set(names)) != len(names):
-            raise SystemExit("corpus folders share grasp ids and folder names; cannot join")
+    if _prefixed(folders, parts):
         frames = [
             fr.assign(**{GRASP: f.name + "-" + fr[GRASP].astype(str)})
             for fr, f in zip(frames, folders, strict=True)
@@ -46,3 +42,22 @@ def join_corpora(folders: list[Path]) -> tuple[Dataset, list[Dataset]]:
     )
     joined = Dataset(pd.concat(frames, ignore_index=True), meta, "+".join(map(str, folders)))
     return joined, parts
+
+
+def _prefixed(folders: list[Path], parts: list[Dataset]) -> bool:
+    """Whether :func:`join_corpora` prefixes the ids: when any id occurs in more than one
+    folder (then the folder names must differ)."""
+    ids = [g for d in parts for g in d.grasp_ids]
+    if len(parts) == 1 or len(set(ids)) == len(ids):
+        return False
+    names = [f.name for f in folders]
+    if len(set(names)) != len(names):
+        raise SystemExit("corpus folders share grasp ids and folder names; cannot join")
+    return True
+
+
+def joined_ids(folders: list[Path], parts: list[Dataset]) -> list[list[str]]:
+    """Each folder's grasp ids as :func:`join_corpora` names them in the join."""
+    if not _prefixed(folders, parts):
+        return [list(d.grasp_ids) for d in parts]
+    return [[f"{f.name}-{g}" for g in d.grasp_ids] for f, d in zip(folders, parts, strict=True)]

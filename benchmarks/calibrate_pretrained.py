@@ -30,18 +30,16 @@ Run: python benchmarks/calibrate_pretrained.py --default out/default \\
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import shlex
 import sys
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
+from _corpus import join_corpora, joined_ids
 
-from gripstate.dataset import load_dataset, split_grasps
+from gripstate.dataset import split_grasps
 from gripstate.dataset.io import Dataset, atomic_write_text
-from gripstate.dataset.schema import GRASP
 from gripstate.estimators import load_estimator
 from gripstate.estimators.networks.uncertainty import CALIBRATION_FILE, Calibration
 from gripstate.estimators.pretrained import PRETRAINED_DIR
@@ -50,26 +48,20 @@ from gripstate.training.calibrate import calibrate
 
 
 def development_pool(default: Path, dev: list[Path]) -> tuple[Dataset, dict[str, list[str]]]:
-    """The default world's training split and every grasp of each development world, as one
-    dataset (ids prefixed with the folder's name), and each set's grasp ids in it."""
-    parts, sets = [], {}
-    d = load_dataset(default)
+    """The default world and the development worlds joined (:func:`_corpus.join_corpora`),
+    and the grasp ids in it of each set used: the default world's training split and every
+    grasp of each development world."""
+    folders = [default, *dev]
+    pool, parts = join_corpora(folders)
+    ids = joined_ids(folders, parts)
+    d = parts[0]
     objects = d.grasp_objects()
     train, _ = split_grasps(d.grasp_ids, [objects[g] for g in d.grasp_ids], 0.2, 0)
-    for path, ds, ids in [(default, d, train)] + [(p, load_dataset(p), None) for p in dev]:
-        ids = list(ds.grasp_ids) if ids is None else ids
-        fr = ds.frame[ds.frame[GRASP].isin(ids)]
-        prefix = f"{path.name}-"
-        parts.append(fr.assign(**{GRASP: prefix + fr[GRASP].astype(str)}))
-        name = "default world, training split" if path == default else f"dev world {path.name}"
-        sets[name] = [prefix + str(g) for g in ids]
-    names = [p.name for p in [default, *dev]]
-    if len(set(names)) != len(names):
-        raise SystemExit("--default and --dev folders must have different names")
-    meta = dataclasses.replace(
-        d.metadata, provenance={"generator": "benchmarks/calibrate_pretrained.py", "parts": names}
-    )
-    return Dataset(pd.concat(parts, ignore_index=True), meta, "+".join(names)), sets
+    own = dict(zip(d.grasp_ids, ids[0], strict=True))
+    sets = {"default world, training split": [own[g] for g in train]}
+    for path, part in zip(dev, ids[1:], strict=True):
+        sets[f"dev world {path.name}"] = part
+    return pool, sets
 
 
 def main() -> None:

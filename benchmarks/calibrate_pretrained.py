@@ -69,6 +69,10 @@ def main() -> None:
     ap.add_argument("--default", type=Path, required=True, help="the default simulated world")
     ap.add_argument("--dev", type=Path, action="append", default=[], help="a development world")
     ap.add_argument("--write", action="store_true", help="replace the shipped calibration.json")
+    ap.add_argument(
+        "--shape", action="store_true",
+        help="also fit the errors' tail shape (Student-t nu; gripstate.training.calibrate)",
+    )  # fmt: skip
     ap.add_argument("--json", type=Path, default=None, help="coverage before and after, per set")
     args = ap.parse_args()
 
@@ -80,10 +84,12 @@ def main() -> None:
         old = Calibration.from_dict(replaced) if replaced else None
     pool, sets = development_pool(args.default, args.dev)
     every = [g for ids in sets.values() for g in ids]
-    cal = calibrate(pre, pool, every)
-    print(f"source {cal.source}; scale per joint:\n{np.round(cal.scale, 3)}")
+    cal = calibrate(pre, pool, every, shape=args.shape)
+    tail = "Gaussian" if cal.nu is None else f"Student-t, nu {cal.nu:g}"
+    print(f"source {cal.source}, {tail}; scale per joint:\n{np.round(cal.scale, 3)}")
     report: dict = {"command": shlex.join(["python", *sys.argv]), "source": cal.source,
-                    "scale": cal.scale.tolist(), "sets": {}}  # fmt: skip
+                    "scale": cal.scale.tolist(), "nu": cal.nu,
+                    "shape": cal.info.get("shape"), "sets": {}}  # fmt: skip
     for name, ids in sets.items():
         b = pool.batch(ids)
         truth = np.where(b.mask, b.q, np.nan)
@@ -92,7 +98,7 @@ def main() -> None:
         for key, label, c in (("before", "the fit it replaces", old), ("after", "this fit", cal)):
             if c is None:
                 continue
-            cov = coverage(truth, q, raws[c.source] * c.scale)["pooled"]
+            cov = coverage(truth, q, raws[c.source] * c.scale, nu=c.nu)["pooled"]
             row[key] = cov
             print(f"{name} ({len(ids)} grasps), {label}: 68 % covers {100 * cov[0]:.1f} %, "
                   f"95 % covers {100 * cov[1]:.1f} %")  # fmt: skip
@@ -110,8 +116,8 @@ def main() -> None:
             "replaced": old.to_dict() if old is not None else None,
         }
         path = PRETRAINED_DIR / CALIBRATION_FILE
-        atomic_write_text(path, json.dumps(Calibration(cal.source, cal.scale, info).to_dict(),
-                                           indent=2) + "\n")  # fmt: skip
+        text = json.dumps(Calibration(cal.source, cal.scale, info, cal.nu).to_dict(), indent=2)
+        atomic_write_text(path, text + "\n")
         print(f"wrote {path}")
 
 

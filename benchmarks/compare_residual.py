@@ -1,10 +1,13 @@
 """A learned correction of the physics, or the physics as one more input? (issue 9 item 6)
 
-The shipped network (preset ``pretrained``) predicts a correction of the analytical estimate
-(``residual = "analytical"``). Its variant ``pretrained-plain`` is the same recipe (layout,
-sizes, inputs, the analytical estimate among them, corpus, schedule, seed) predicting the
-angles themselves. Both are scored here on development data only, never on a held-out world
-or the default world's test split:
+The preset ``pretrained`` predicts a correction of the analytical estimate (``residual =
+"analytical"``). Its variant ``pretrained-plain`` is the same recipe (layout, sizes, inputs,
+the analytical estimate among them, corpus, schedule, seed) predicting the angles themselves.
+The residual network was shipped when this comparison was run; by the rule below the plain
+one replaced it (``benchmarks/results/residual_choice.json``; a test holds the shipped
+network to that choice). To run the comparison again, pass the residual run folder with
+``--residual`` (``pretrain.py --model pretrained --run runs/pretrained``). Both are scored
+here on development data only, never on a held-out world or the default world's test split:
 
 * the default simulated world's training split (``gripstate reproduce``'s 80/20, seed 0), and
 * every grasp of each development world given (``benchmarks/worlds/dev/``).
@@ -20,7 +23,8 @@ Train the variant first (the same corpus and command as the shipped network, ano
         --corpus out/corpus/wide_cycles --corpus-seconds S2 --model pretrained-plain \\
         --threads 1 --run runs/pretrained-plain
 
-Run: python benchmarks/compare_residual.py --plain runs/pretrained-plain --default out/default \\
+Run: python benchmarks/compare_residual.py --plain runs/pretrained-plain \\
+         [--residual runs/pretrained] --default out/default \\
          --dev out/dev/free --dev out/dev/fixed --dev out/dev/shifted \\
          --json benchmarks/results/residual_choice.json
 """
@@ -68,13 +72,19 @@ def compare(a: tuple, b: tuple) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--plain", type=Path, required=True, help="the pretrained-plain run folder")
+    ap.add_argument("--residual", default="pretrained",
+                    help="the residual network: a run folder, or 'pretrained' (the shipped one)")
     ap.add_argument("--default", type=Path, required=True, help="the default simulated world")
     ap.add_argument("--dev", type=Path, action="append", default=[], help="a development world")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
 
-    residual = load_estimator("pretrained")
+    residual = load_estimator(args.residual)
     plain = load_run(args.plain, residual.hand)
+    for name, est, want in (("--residual", residual, "analytical"), ("--plain", plain, None)):
+        if getattr(est, "config", None) is None or est.config.residual != want:
+            raise SystemExit(f"{name} {getattr(est, 'name', '?')}: expected a network with "
+                             f"residual = {want!r}")
     d = load_dataset(args.default)
     objects = d.grasp_objects()
     train, _ = split_grasps(d.grasp_ids, [objects[g] for g in d.grasp_ids], 0.2, 0)

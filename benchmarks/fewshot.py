@@ -77,17 +77,18 @@ class _Coverage:
         self.rel = np.zeros(len(REL_LEVELS))
         self.total = 0
 
-    def add(self, q: np.ndarray, std: np.ndarray, batch) -> None:
+    def add(self, q: np.ndarray, std: np.ndarray, batch, nu: float | None = None) -> None:
+        """One test batch; ``nu``: the intervals' tail shape (the calibration's)."""
         truth = np.where(batch.mask, batch.q, np.nan)
         with np.errstate(invalid="ignore", divide="ignore"):
             z = np.abs(truth - q) / std
         ok = np.isfinite(z)
         self.n += ok.sum(axis=(0, 1))
         for i, p in enumerate(LEVELS):
-            self.hit[i] += ((z <= z_of(p)) & ok).sum(axis=(0, 1))
+            self.hit[i] += ((z <= z_of(p, nu)) & ok).sum(axis=(0, 1))
         zs = z[ok]
         self.total += zs.size
-        self.rel += np.array([(zs <= z_of(p)).sum() for p in REL_LEVELS])
+        self.rel += np.array([(zs <= z_of(p, nu)).sum() for p in REL_LEVELS])
 
     @classmethod
     def merged(cls, results: list[dict]) -> _Coverage:
@@ -146,7 +147,7 @@ def _finetune_config() -> RunConfig:
 def run_world(
     path: Path, ks: tuple[int, ...], n_folds: int, use_folds: int, paper_epochs: int | None,
     scratch_epochs: int, seed: int = 0, fold_start: int = 0,
-    paper: tuple[str, ...] = PAPER, scratch: bool = True,
+    paper: tuple[str, ...] = PAPER, scratch: bool = True, finetune: bool = True,
 ) -> dict:
     """Every method's per-grasp scores on every fold used of one world."""
     ds = load_dataset(path)
@@ -183,20 +184,23 @@ def run_world(
             add("analytical", ana.predict(batch), batch)
             q, std = pre.predict_with_std(batch)
             add("pretrained k=0", q, batch)
-            cov["pretrained k=0"].add(q, std, batch)
+            nu = None if pre.calibration is None else pre.calibration.nu
+            cov["pretrained k=0"].add(q, std, batch, nu)
             for k in ks:
                 if k == 0 or k > len(pool):
                     continue
                 sub = pool[:k]
                 run = Path(tmp) / f"ft{f}_{k}"
-                timed(f"finetune k={k}", lambda sub=sub, run=run: train(
-                    ds, dataclasses.replace(_finetune_config(), network=pre.config), run,
-                    train_grasps=sub, progress=False, init=pre, calibrate_std=False))
-                est = load_run(run, hand)
-                q, std = est.predict_with_std(batch)
-                add(f"pretrained k={k}", q, batch)
-                cov.setdefault(f"pretrained k={k}", _Coverage(hand.n_fingers, hand.n_joints))
-                cov[f"pretrained k={k}"].add(q, std, batch)
+                if finetune:
+                    timed(f"finetune k={k}", lambda sub=sub, run=run: train(
+                        ds, dataclasses.replace(_finetune_config(), network=pre.config), run,
+                        train_grasps=sub, progress=False, init=pre, calibrate_std=False))
+                    est = load_run(run, hand)
+                    q, std = est.predict_with_std(batch)
+                    add(f"pretrained k={k}", q, batch)
+                    cov.setdefault(f"pretrained k={k}", _Coverage(hand.n_fingers, hand.n_joints))
+                    cal = est.calibration  # the initial network's, kept by fine-tuning
+                    cov[f"pretrained k={k}"].add(q, std, batch, None if cal is None else cal.nu)
                 if not scratch:
                     continue
                 run = Path(tmp) / f"sc{f}_{k}"
@@ -213,6 +217,8 @@ def run_world(
             print(f"{path.name}: fold {f} done; {json.dumps(timing)}", flush=True)
     return {
         "world": path.name,
+        "pretrained": {"corpus_fingerprint": pretrained_provenance().get("corpus", {}).get(
+            "fingerprint"), "weights_sha256": _weights_sha256(), "network": _shipped_network()},
         "grasps": len(ids),
         "folds": n_folds,
         "folds_used": use_folds,
@@ -256,6 +262,12 @@ def summarise(world: dict) -> dict:
         "k0_vs_analytical": diff("pretrained k=0", "analytical"),
         "k12_vs_best_paper48": diff("pretrained k=12", best_paper) if best_paper else None,
         "best_paper": best_paper,
+        # does pretraining help? fine-tuned minus from scratch on the same k grasps, per k
+        "vs_scratch": {
+            k.split("=")[1]: diff(k, "scratch k=" + k.split("=")[1])
+            for k in world["scores"]
+            if k.startswith("pretrained k=") and "scratch k=" + k.split("=")[1] in world["scores"]
+        },
     }
     return {"methods": out, "goals": goals}
 
@@ -309,11 +321,12 @@ def carry_baselines(doc: dict, old_path: Path) -> None:
                 # a row the earlier file had itself carried keeps the run it came from
                 m[key] = {**row, "carried_from": row.get("carried_from", src)}
                 carried.append(key)
-        w["carried"] = carried
+        w["carried"] = [*w.get("carried", []), *carried]
         w["carried_from"] = src
         old_seconds = {**ow.get("carried_seconds", {}), **ow["seconds"]}
-        w["carried_seconds"] = {k: v for k, v in old_seconds.items()
-                                if k.split(" k=")[0] in PAPER or k.startswith("scratch")}
+        w["carried_seconds"] = {**{k: v for k, v in old_seconds.items()
+                                   if k.split(" k=")[0] in PAPER or k.startswith("scratch")},
+                                **w.get("carried_seconds", {})}
         if any(k.split(" k=")[0] in PAPER for k in carried):
             w["paper_epochs"] = ow["paper_epochs"]
         if any(k.startswith("scratch") for k in carried):
@@ -322,19 +335,61 @@ def carry_baselines(doc: dict, old_path: Path) -> None:
         paper = [k for k in m if k.split(" k=")[0] in PAPER and k.endswith(f"k={w['pool']}")]
         if paper and "pretrained k=12" in m:
             best = min(paper, key=lambda k: m[k]["mae_rad"])
-            if best in carried:  # the better paper network is a carried row: unpaired
+            if best in carried:  # the better paper network is a summary-only row: unpaired
                 g["best_paper"] = best
                 g["k12_vs_best_paper48"] = _unpaired(m["pretrained k=12"], m[best])
 
 
+def carry_parts(world: dict, old: dict, source: str) -> list[str]:
+    """Per-grasp scores of rows that do not depend on the pretrained network (the seed paper's
+    networks trained on the pool, the from-scratch networks) copied from an earlier part of
+    the same world into ``world`` where it lacks them, so that goals against them stay paired
+    over the same test grasps. The pairing is checked, not assumed: the analytical model is
+    deterministic, so its per-grasp sums and counts are equal only when both parts scored the
+    same grasps in the same order (same world, folds and fold order). Returns the keys copied
+    (recorded in ``world["carried_paired"]``); raises SystemExit on a mismatch."""
+    if old["world"] != world["world"]:
+        raise SystemExit(f"--carry-parts {source}: world {old['world']!r}, expected "
+                         f"{world['world']!r}")
+    a, b = world["scores"]["analytical"], old["scores"]["analytical"]
+    if a["counts"] != b["counts"] or not np.allclose(a["sums"], b["sums"], rtol=1e-9, atol=0):
+        raise SystemExit(f"--carry-parts {source}: its analytical per-grasp errors differ from "
+                         f"this run's on {world['world']}: not the same test grasps in the same "
+                         "order, so its rows cannot be paired")
+    keys = [k for k in old["scores"] if k not in world["scores"]
+            and (k.split(" k=")[0] in PAPER or k.startswith("scratch"))]
+    for k in keys:
+        world["scores"][k] = old["scores"][k]
+        world["fold_means"][k] = old["fold_means"][k]
+    world["carried_seconds"] = {
+        **world.get("carried_seconds", {}),
+        **{k: v for k, v in old["seconds"].items()
+           if k in {key.split(" k=")[0] for key in keys} or k in keys},
+    }  # fmt: skip
+    if any(k.split(" k=")[0] in PAPER for k in keys):
+        world["paper_epochs"] = old["paper_epochs"]
+    if any(k.startswith("scratch") for k in keys):
+        world["scratch_epochs"] = old["scratch_epochs"]
+    world.setdefault("carried_paired", []).append(
+        {"keys": keys, "from": source, "pretrained": old.get("pretrained")}
+    )
+    return keys
+
+
 def merge(
-    parts: list[Path], json_out: Path, plot: Path | None, baselines: Path | None = None
+    parts: list[Path], json_out: Path, plot: Path | None, baselines: Path | None = None,
+    carry: list[Path] | None = None,
 ) -> None:
     by_world: dict[str, list[dict]] = {}
     for p in parts:
         w = json.loads(p.read_text())
         by_world.setdefault(w["world"], []).append(w)
     worlds = [_combine(v) for v in by_world.values()]
+    by_name = {w["world"]: w for w in worlds}
+    for p in carry or []:  # each an earlier run's part of one world over the same folds
+        old = json.loads(p.read_text())
+        if old["world"] in by_name:
+            carry_parts(by_name[old["world"]], old, str(p))
     doc = {
         "benchmark": "benchmarks/fewshot.py",
         "metric": "whole-motion MAE, rad, test grasps of the folds used pooled; 95 % bootstrap "
@@ -342,11 +397,20 @@ def merge(
         "pretrained": {
             "corpus_fingerprint": pretrained_provenance().get("corpus", {}).get("fingerprint"),
             "corpus_grasps": pretrained_provenance().get("corpus", {}).get("grasps"),
+            "weights_sha256": _weights_sha256(),
+            "network": _shipped_network(),
         },
         "worlds": {w["world"]: {**{k: v for k, v in w.items() if k != "scores"},
                                 "summary": summarise(w)} for w in worlds},
         "versions": versions(),
     }
+    for w in doc["worlds"].values():  # rows carried with their per-grasp scores (paired)
+        for cp in w.get("carried_paired", []):
+            for k in cp["keys"]:
+                w["summary"]["methods"][k]["carried_from"] = {
+                    "file": cp["from"], "paired": True, "pretrained": cp.get("pretrained")
+                }
+            w["carried"] = [*w.get("carried", []), *cp["keys"]]
     if baselines is not None:
         carry_baselines(doc, baselines)
     json_out.parent.mkdir(parents=True, exist_ok=True)
@@ -399,10 +463,31 @@ def _plot(doc: dict, path: Path) -> None:
                      "pretrained std on the held-out worlds")
 
 
+def _scratch_origin(origin: dict, shipped: dict) -> str:
+    """What carried from-scratch rows are, against the shipped network of this file."""
+    pre = origin.get("pretrained") or {}
+    net, this_net = pre.get("network"), shipped.get("network")
+    if net is not None and this_net is not None:
+        if net == this_net:
+            return ("the from-scratch rows take only the shipped network's config, not its "
+                    "weights, calibration or the fine-tuning schedule")
+        return (f"the from-scratch rows used another network's config (residual = "
+                f"{net.get('residual')!r}), not the shipped one's (residual = "
+                f"{this_net.get('residual')!r})")
+    if pre.get("corpus_fingerprint") == shipped.get("corpus_fingerprint") or (
+        origin.get("paired") and not pre
+    ):
+        return ("the from-scratch rows take only a network config, not the shipped weights, "
+                "calibration or the fine-tuning schedule (the file they come from does not "
+                "record which network's config; files made since do)")
+    return ("the from-scratch rows used the previous network's shape (the old `cmax` rule) "
+            "and the analytical estimate of that time as an input, not its weights, so they "
+            "would not reproduce exactly today")
+
+
 def table(json_path: Path) -> str:
     """The docs table, from the metrics file."""
     doc = json.loads(json_path.read_text())
-    this_fp = (doc.get("pretrained") or {}).get("corpus_fingerprint")
     lines = []
     for name, w in doc["worlds"].items():
         m = w["summary"]["methods"]
@@ -432,16 +517,14 @@ def table(json_path: Path) -> str:
             if any(k.split(" k=")[0] in PAPER for k in keys):
                 why.append("the paper networks' rows do not depend on the shipped network")
             if any(k.startswith("scratch") for k in keys):
-                why.append(
-                    "the from-scratch rows take only the shipped network's config (the same "
-                    "corpus), not its weights, calibration or the fine-tuning schedule"
-                    if fp == this_fp else
-                    "the from-scratch rows used the previous network's shape (the old `cmax` "
-                    "rule) and the analytical estimate of that time as an input, not its "
-                    "weights, so they would not reproduce exactly today")
+                why.append(_scratch_origin(origin, doc.get("pretrained") or {}))
+            if origin.get("paired"):
+                why.append("copied with their per-grasp errors, so the goals against them stay "
+                           "paired (checked: both runs' analytical per-grasp errors are equal)")
             names = sorted({k.split(" k=")[0] for k in keys})
+            what = f", pretrained corpus {fp}" if fp else ""
             lines.append(f"\n(carried): {' and '.join(names)} copied from an earlier run "
-                         f"(`{origin['file']}`, pretrained corpus {fp}): " + "; ".join(why))
+                         f"(`{origin['file']}`{what}): " + "; ".join(why))
         g = w["summary"]["goals"]
         for gk, label in (("k0_vs_analytical", "pretrained k=0 minus analytical"),
                           ("k12_vs_best_paper48", f"pretrained k=12 minus {g.get('best_paper')}")):
@@ -450,6 +533,13 @@ def table(json_path: Path) -> str:
                 how = "" if d.get("paired", True) else " (unpaired, from the two intervals)"
                 lines.append(f"\n{label}: {d['difference']:+.3f} rad "
                              f"[{d['ci'][0]:+.3f}, {d['ci'][1]:+.3f}]{how}")
+        vs = g.get("vs_scratch") or {}
+        if vs:
+            cells = ", ".join(
+                f"k={k} {d['difference']:+.3f} [{d['ci'][0]:+.3f}, {d['ci'][1]:+.3f}]"
+                for k, d in sorted(vs.items(), key=lambda kv: int(kv[0]))
+            )
+            lines.append(f"\npretrained (fine-tuned) minus scratch, same k grasps: {cells}")
         for ck in ("pretrained k=0", "pretrained k=12", "pretrained k=48"):
             c = w["coverage"].get(ck)
             if c:
@@ -457,6 +547,13 @@ def table(json_path: Path) -> str:
                              f"{100 * c['pooled'][0]:.1f} %, 95 %: {100 * c['pooled'][1]:.1f} %")
         lines.append("")
     return "\n".join(lines)
+
+
+def _shipped_network() -> dict:
+    """The shipped pretrained network's config (``config.json``'s ``network``)."""
+    from gripstate.estimators.pretrained import PRETRAINED_DIR
+
+    return json.loads((PRETRAINED_DIR / "config.json").read_text())["network"]
 
 
 def _weights_sha256() -> str:
@@ -531,11 +628,20 @@ def main() -> None:
                     help="the seed paper's networks trained on the pool ('none': skip them)")
     ap.add_argument("--no-scratch", action="store_true",
                     help="skip the from-scratch networks (only the pretrained rows)")
+    ap.add_argument("--no-finetune", action="store_true",
+                    help="skip the fine-tuned networks (k > 0): e.g. only the from-scratch rows, "
+                    "to carry into a merge with --carry-parts")
     ap.add_argument("--merge", type=Path, nargs="+")
     ap.add_argument(
         "--baselines", type=Path,
         help="with --merge: an earlier fewshot.json whose paper-network and from-scratch rows "
         "fill in the rows these parts skipped (--paper none, --no-scratch), marked as carried",
+    )
+    ap.add_argument(
+        "--carry-parts", type=Path, nargs="+",
+        help="with --merge: earlier parts (same worlds and folds) whose paper-network and "
+        "from-scratch per-grasp scores fill in the rows these parts skipped, paired (checked: "
+        "the analytical per-grasp errors must be identical)",
     )
     ap.add_argument("--json", type=Path, default=Path("benchmarks/results/fewshot.json"))
     ap.add_argument("--plot", type=Path, default=Path("docs/images/fewshot.png"))
@@ -562,13 +668,13 @@ def main() -> None:
         args.choose_json.write_text(json.dumps({**res, "versions": versions()}, indent=1) + "\n")
         print(res["best"])
     elif args.merge:
-        merge(args.merge, args.json, args.plot, args.baselines)
+        merge(args.merge, args.json, args.plot, args.baselines, args.carry_parts)
     else:
         ks = tuple(int(k) for k in args.ks.split(","))
         res = run_world(args.worlds / args.world, ks, args.folds, args.use_folds,
                         args.paper_epochs, args.scratch_epochs, fold_start=args.fold_start,
                         paper=() if args.paper == "none" else tuple(args.paper.split(",")),
-                        scratch=not args.no_scratch)
+                        scratch=not args.no_scratch, finetune=not args.no_finetune)
         args.part.parent.mkdir(parents=True, exist_ok=True)
         args.part.write_text(json.dumps(res) + "\n")
         print(f"wrote {args.part}")

@@ -11,11 +11,11 @@ No training here, only predictions of the shipped network (``load_estimator("pre
    given with ``--dev``; the shipped scale was fitted on the last two by
    ``benchmarks/calibrate_pretrained.py``) and on the held-out worlds.
 3. **The analytical model as a prior** (issue 9 item 6), chosen on development data only
-   (the default world's training split): the network as trained (with ``residual=analytical``
-   it already predicts a correction of the analytical estimate) against an inverse-variance
-   blend of the network and the analytical estimate, the analytical std being one constant
-   per joint fitted on the corpus's validation grasps. The held-out worlds' numbers are
-   reported, never used to choose.
+   (the default world's training split): the network as trained (it reads the analytical
+   estimate as an input; the residual variant predicted a correction of it) against an
+   inverse-variance blend of the network and the analytical estimate, the analytical std
+   being one constant per joint fitted on the corpus's validation grasps. The held-out
+   worlds' numbers are reported, never used to choose.
 
 Run: python benchmarks/uncertainty.py --corpus out/corpus/wide_close \\
          --corpus out/corpus/wide_cycles --default out/default \\
@@ -67,7 +67,8 @@ def evaluate_set(name, ds, ids, pre, ana, s_ana, joint_names) -> dict:
     q, std = pre.predict_with_std(batch)
     _, raws = pre.predict_raw_stds(batch)
     qa = ana.predict(batch)
-    cov = coverage(truth, q, std)
+    nu = None if pre.calibration is None else pre.calibration.nu  # the intervals' tail shape
+    cov = coverage(truth, q, std, nu=nu)
     sources = {}
     for src, raw in raws.items():
         if src == "constant":
@@ -88,7 +89,7 @@ def evaluate_set(name, ds, ids, pre, ana, s_ana, joint_names) -> dict:
         "set": name,
         "grasps": len(ids),
         "coverage": {**cov, "joints": joint_names},
-        "reliability": reliability(truth, q, std),
+        "reliability": reliability(truth, q, std, nu=nu),
         "sources": sources,
         "mae": {"pretrained": strip(net), "analytical": strip(an), "blend": strip(bl)},
         "pretrained_minus_analytical": diff,
@@ -121,8 +122,9 @@ def table(path: Path) -> str:
                        f"{100 * v['own_scale_here'][0]:.1f} / "
                        f"{100 * v['own_scale_here'][1]:.1f} |")
     cal = doc["calibration"]
-    out += ["", f"Calibrated source: **{cal['source']}**, fitted on {cal['fitted_on']} (NLL "
-            "there after scaling: "
+    tail = "Gaussian" if cal.get("nu") is None else f"Student-t, nu = {cal['nu']:g}"
+    out += ["", f"Calibrated source: **{cal['source']}**, intervals {tail}, fitted on "
+            f"{cal['fitted_on']} (Gaussian NLL there after scaling: "
             + ", ".join(f"{k} {v['nll']:.3f}" for k, v in cal["sources"].items()) + ").", "",
             "| data | pretrained MAE (rad) | analytical | blend | pretrained - analytical "
             "[95 %] | blend - pretrained [95 %] | blend - analytical [95 %] |",
@@ -156,6 +158,12 @@ def main() -> None:
     ap.add_argument("--json", type=Path, default=Path("benchmarks/results/uncertainty.json"))
     ap.add_argument("--plot", type=Path, default=Path("docs/images/reliability.png"))
     ap.add_argument(
+        "--replaced-calibration", action="store_true",
+        help="score the shipped network with the calibration its calibration.json keeps under "
+        "'replaced' (the fit before calibrate_pretrained.py's refit), e.g. for "
+        "benchmarks/results/uncertainty_corpus_calibration.json",
+    )
+    ap.add_argument(
         "--write-prior", type=Path, default=None,
         help="write this metrics file's analytical std into the pretrained folder's prior.json",
     )
@@ -177,6 +185,13 @@ def main() -> None:
         return
 
     pre = load_estimator("pretrained")
+    if args.replaced_calibration:
+        from gripstate.estimators.networks.uncertainty import Calibration
+
+        shipped = json.loads((PRETRAINED_DIR / "calibration.json").read_text())
+        if "replaced" not in shipped:
+            raise SystemExit(f"{PRETRAINED_DIR / 'calibration.json'}: no 'replaced' fit kept")
+        pre.calibration = Calibration.from_dict(shipped["replaced"], "calibration.json: replaced")
     hand = pre.hand
     ana = AnalyticalEstimator(hand)
     joint_names = [c.removeprefix("q_") for c in hand.q_columns]
@@ -215,11 +230,11 @@ def main() -> None:
               f"blend {r['mae']['blend']['mae_rad']:.4f}", flush=True)
     dev_name = next(n for n in results if n.startswith("default world, training split"))
     dev = results[dev_name]
-    choice = "blend" if dev["blend_minus_pretrained"]["ci"][1] < 0 else "network (residual)"
+    choice = "blend" if dev["blend_minus_pretrained"]["ci"][1] < 0 else "network"
     doc = {
         "benchmark": "benchmarks/uncertainty.py",
         "estimator": "pretrained",
-        "calibration": json.loads((PRETRAINED_DIR / "calibration.json").read_text()),
+        "calibration": pre.calibration.to_dict(),
         "analytical_std_rad": s_ana.tolist(),
         "prior_choice": {
             "chosen_on": dev_name,

@@ -1156,23 +1156,38 @@ def calibration_dev(res: dict[str, Any]) -> str:
         f"{100 * r['after'][1]:.1f} %"
         for name, r in res["sets"].items()
     ]
-    return f"`{res['command']}`: " + "; ".join(parts)
+    shape = res.get("shape")
+    tail = ""
+    if shape:
+        loss = shape["coverage_loss"]
+        chosen = "Gaussian" if res.get("nu") is None else f"Student-t with nu = {res['nu']:g}"
+        key = "gaussian" if res.get("nu") is None else f"{res['nu']:g}"
+        tail = (
+            f"; the errors' tail shape fitted with the scale: {chosen} (pooled coverage loss, "
+            f"the sum over both levels of (coverage - level)^2: {loss[key]:.1e}, Gaussian "
+            f"{loss['gaussian']:.1e}; pooled coverage {100 * shape['coverage_scaled'][0]:.1f} % "
+            f"and {100 * shape['coverage_scaled'][1]:.1f} %)"
+        )
+    return f"`{res['command']}`: " + "; ".join(parts) + tail
 
 
 def calibration_unseen(res: dict[str, Any]) -> str:
-    """benchmarks/results/uncertainty.json against uncertainty_corpus_calibration.json (the
-    same script with the std calibrated on the corpus's validation grasps): coverage on the
-    sets neither fit used, the default world's test split and the held-out worlds."""
+    """benchmarks/results/uncertainty.json (the shipped calibration) after
+    uncertainty_corpus_calibration.json (the same script with the corpus-validation fit) and
+    uncertainty_gaussian_dev.json (the development-world fit with Gaussian intervals):
+    coverage on the sets no fit used, the default world's test split and the held-out
+    worlds."""
     before = res["uncertainty_corpus_calibration"]["sets"]
+    gauss = res["uncertainty_gaussian_dev"]["sets"]
     after = res["uncertainty"]["sets"]
     parts = []
-    for name, r in after.items():
+    for name in after:
         if not (name.startswith("held-out") or name.startswith("default world, test")):
             continue
-        b, a = before[name]["coverage"]["pooled"], r["coverage"]["pooled"]
+        b, g, a = (d[name]["coverage"]["pooled"] for d in (before, gauss, after))
         parts.append(
-            f"{name.replace('held-out: ', '')} 68 % {100 * b[0]:.1f} % -> {100 * a[0]:.1f} %, "
-            f"95 % {100 * b[1]:.1f} % -> {100 * a[1]:.1f} %"
+            f"{name.replace('held-out: ', '')} 68 % {100 * b[0]:.1f} -> {100 * g[0]:.1f} -> "
+            f"{100 * a[0]:.1f} %, 95 % {100 * b[1]:.1f} -> {100 * g[1]:.1f} -> {100 * a[1]:.1f} %"
         )
     return "; ".join(parts)
 

@@ -166,4 +166,64 @@ def test_a_row_carried_twice_keeps_the_run_it_came_from_and_the_table_names_each
     out = fs.table(tmp_path / "new.json")
     assert "equal-finger copied from an earlier run (`first.json`, pretrained corpus older)" in out
     assert f"scratch copied from an earlier run (`{path}`, pretrained corpus same)" in out
-    assert "not its weights, calibration or the fine-tuning schedule" in out
+    # the same corpus but no record of which network's config: said so, not guessed
+    assert "does not record which network's config" in out
+
+
+def _part(world: str, analytical: list[float], **rows: list[float]) -> dict:
+    scores = {"analytical": {"sums": analytical, "counts": [10] * len(analytical)}}
+    scores |= {k: {"sums": v, "counts": [10] * len(v)} for k, v in rows.items()}
+    return {"world": world, "grasps": 60, "folds": 5, "folds_used": 5, "pool": 48,
+            "paper_epochs": 100, "scratch_epochs": 60, "finetune": {"epochs": 40},
+            "scores": scores, "fold_means": {k: [0.1] for k in scores}, "coverage": {},
+            "seconds": {"equal-finger": 5.0, "finetune k=12": 1.0}}  # fmt: skip
+
+
+def test_carry_parts_pairs_the_goal_over_the_same_grasps(tmp_path):
+    fs = _fewshot()
+    ana = [3.0, 2.0, 4.0, 1.0]
+    new = _part("w", ana, **{"pretrained k=0": [2.0, 1.0, 3.0, 1.0],
+                             "pretrained k=12": [1.0, 1.1, 0.9, 1.2]})
+    old = _part("w", ana, **{"equal-finger k=48": [1.2, 1.3, 1.1, 1.4],
+                             "pretrained k=12": [9.0, 9.0, 9.0, 9.0]})  # the old network's
+    (tmp_path / "new").mkdir()
+    (tmp_path / "old").mkdir()
+    (tmp_path / "new/w.json").write_text(json.dumps(new))
+    (tmp_path / "old/w.json").write_text(json.dumps(old))
+    out = tmp_path / "fewshot.json"
+    fs.merge([tmp_path / "new/w.json"], out, None, carry=[tmp_path / "old/w.json"])
+    w = json.loads(out.read_text())["worlds"]["w"]
+    m, g = w["summary"]["methods"], w["summary"]["goals"]
+    assert w["carried"] == ["equal-finger k=48"]
+    assert m["equal-finger k=48"]["carried_from"]["paired"]
+    assert m["pretrained k=12"]["mae_rad"] == pytest.approx(sum(new["scores"]["pretrained k=12"]
+                                                                ["sums"]) / 40)
+    assert g["best_paper"] == "equal-finger k=48"
+    assert g["k12_vs_best_paper48"].get("paired", True) is True
+    assert g["k12_vs_best_paper48"]["difference"] == pytest.approx((4.2 - 5.0) / 40)
+    assert w["paper_epochs"] == 100 and w["carried_seconds"] == {"equal-finger": 5.0}
+
+
+def test_carry_parts_refuses_other_test_grasps(tmp_path):
+    fs = _fewshot()
+    new = _part("w", [3.0, 2.0, 4.0, 1.0], **{"pretrained k=12": [1.0] * 4})
+    old = _part("w", [2.0, 3.0, 4.0, 1.0], **{"equal-finger k=48": [1.2] * 4})  # other order
+    with pytest.raises(SystemExit, match="not the same test grasps"):
+        fs.carry_parts(new, old, "old/w.json")
+    assert "equal-finger k=48" not in new["scores"]
+
+
+def test_carried_scratch_rows_say_whose_config_they_trained():
+    fs = _fewshot()
+    plain = {"layout": "shared", "residual": None}
+    residual = {"layout": "shared", "residual": "analytical"}
+    shipped = {"corpus_fingerprint": "c", "network": plain}
+    mine = {"pretrained": {"corpus_fingerprint": "c", "network": plain}}
+    same = fs._scratch_origin(mine, shipped)
+    assert same.startswith("the from-scratch rows take only the shipped network's config")
+    other = fs._scratch_origin(
+        {"pretrained": {"corpus_fingerprint": "c", "network": residual}}, shipped
+    )
+    assert "another network's config (residual = 'analytical')" in other
+    old = fs._scratch_origin({"pretrained": {"corpus_fingerprint": "old"}}, shipped)
+    assert "previous network's shape" in old

@@ -7,6 +7,7 @@ from gripstate.evaluation.calibration import (
     coverage,
     coverage_table,
     fit_std_scale,
+    fit_std_shape,
     plot_reliability,
     reliability,
     z_of,
@@ -71,3 +72,44 @@ def test_missing_std_or_truth_is_not_counted():
     assert coverage(q, qhat, std)["samples"] == 8 * 45 * 9
     with pytest.raises(ValueError, match="shapes differ"):
         coverage(q, qhat, std[:, :10])
+
+
+def _student(nu=4.0, n=300, T=50, seed=1, true_std=0.05):
+    """Errors from a Student-t with ``nu`` degrees of freedom and standard deviation
+    ``true_std``: heavier tails than a Gaussian of the same std."""
+    rng = np.random.default_rng(seed)
+    qhat = rng.uniform(0, 1, (n, T, 3, 3))
+    e = rng.standard_t(nu, qhat.shape) * true_std * np.sqrt((nu - 2) / nu)
+    return qhat + e, qhat, np.full(qhat.shape, true_std)
+
+
+def test_student_t_half_widths_keep_the_std_and_widen_the_tails():
+    # a unit-std t: narrower than the Gaussian near the middle, relatively wider in the tails
+    assert z_of(0.95, 1e6) == pytest.approx(z_of(0.95), rel=1e-4)
+    k68, k95 = z_of(0.6827, 4.0), z_of(0.95, 4.0)
+    assert k68 < 1.0 and k95 / k68 > 1.96
+    with pytest.raises(ValueError, match="more than 2 degrees"):
+        z_of(0.95, 2.0)
+
+
+def test_heavy_tails_need_the_shape_and_fit_std_shape_finds_it():
+    q, qhat, std = _student(nu=4.0)
+    gauss = coverage(q, qhat, std)["pooled"]  # the true std, Gaussian intervals: wrong shape
+    assert gauss[0] > 0.70 and gauss[1] < 0.95
+    exact = coverage(q, qhat, std, nu=4.0)["pooled"]
+    assert exact == pytest.approx([0.6827, 0.95], abs=0.01)
+    nu, scale, losses = fit_std_shape(q, qhat, std / 2)  # an overconfident std to repair
+    assert nu is not None and 3.0 <= nu <= 6.0
+    assert np.allclose(scale, 2.0, rtol=0.1)
+    fixed = coverage(q, qhat, std / 2 * scale, nu=nu)["pooled"]
+    assert fixed == pytest.approx([0.6827, 0.95], abs=0.01)
+    assert losses[f"{nu:g}"] < losses["gaussian"] / 5
+    rel = reliability(q, qhat, std, nu=4.0)
+    assert np.allclose(rel["observed"], rel["nominal"], atol=0.02)
+
+
+def test_gaussian_errors_keep_a_gaussian_or_nearly_gaussian_shape():
+    q, qhat, std = _gaussian()
+    nu, scale, _ = fit_std_shape(q, qhat, std)
+    assert nu is None or nu >= 15
+    assert np.allclose(scale, 1.0, rtol=0.05)

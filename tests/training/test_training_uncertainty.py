@@ -59,6 +59,36 @@ def test_training_calibrates_the_std_on_validation_grasps(tiny_run):
     assert np.isnan(std[~batch.valid]).all() and (std[batch.valid] > 0).all()
 
 
+def test_a_fitted_tail_shape_is_saved_loaded_and_used_by_the_evaluation(tiny_run, tmp_path):
+    from gripstate.evaluation.calibration import coverage
+    from gripstate.evaluation.pipeline import std_info
+    from gripstate.evaluation.results import uncertainty_metrics
+    from gripstate.training.calibrate import calibrate
+
+    ds, run = tiny_run
+    est = load_run(run, ds.hand)
+    cal = calibrate(est, ds, ds.grasp_ids, shape=True)
+    assert cal.nu is None or cal.nu > 2
+    assert set(cal.info["shape"]["coverage_loss"]) >= {"gaussian", "4", "10"}
+    # the file keeps nu; a file without it (every run before the field) reads as Gaussian
+    t = Calibration("head", np.ones((3, 3)), {"fitted_on": "x"}, nu=5.0)
+    back = Calibration.from_dict(json.loads(json.dumps(t.to_dict())))
+    assert back.nu == 5.0 and "nu" not in back.info
+    assert Calibration.from_dict({"source": "head", "scale": np.ones((3, 3)).tolist()}).nu is None
+    with pytest.raises(ValueError, match="calibration.nu"):
+        Calibration("head", np.ones((3, 3)), nu=1.5)
+    # the evaluation's coverage uses the calibration's tail shape
+    est.calibration = Calibration(est.calibration.source, est.calibration.scale, nu=4.0)
+    batch = ds.batch()
+    q, std = est.predict_with_std(batch)
+    info = std_info(est)
+    assert info["std_nu"] == 4.0
+    got = uncertainty_metrics(batch, {"n": q}, {"n": std}, {"n": info})["estimators"]["n"]
+    truth = np.where(batch.mask, batch.q, np.nan)
+    assert got["coverage"]["pooled"] == coverage(truth, q, std, nu=4.0)["pooled"]
+    assert got["coverage"]["pooled"] != coverage(truth, q, std)["pooled"]
+
+
 def test_stream_last_std_matches_predict_with_std(tiny_run):
     ds, run = tiny_run
     est = load_run(run, ds.hand)
@@ -128,8 +158,22 @@ def test_fine_tuning_starts_from_the_initial_weights_and_keeps_its_normalisation
 def test_presets_for_pretraining_and_fine_tuning_exist_and_agree():
     assert PRESETS["pretrained"].network.residual == "analytical"
     assert PRESETS["pretrained-plain"].network.residual is None
-    assert PRESETS["finetune"].network == PRESETS["pretrained"].network
+    # the finetune preset's network is the shipped one's (pretrained-plain, the rule's choice)
+    assert PRESETS["finetune"].network == PRESETS["pretrained-plain"].network
     assert PRESETS["finetune"].train.val_fraction == 0.0
+
+
+def test_the_shipped_network_is_the_one_the_residual_rule_chose():
+    # benchmarks/compare_residual.py decides, on development data, between the residual
+    # network and the plain one; the shipped network (and the finetune preset) follow it
+    if not (PRETRAINED_DIR / "config.json").is_file():
+        pytest.skip("no pretrained network shipped in this checkout")
+    root = Path(__file__).resolve().parents[2] / "benchmarks" / "results"
+    choice = json.loads((root / "residual_choice.json").read_text())["choice"]
+    cfg = json.loads((PRETRAINED_DIR / "config.json").read_text())
+    want = None if choice == "plain" else "analytical"
+    assert cfg["network"]["residual"] == want
+    assert PRESETS["finetune"].network.to_dict() == cfg["network"]
 
 
 def test_pretrained_resolves_by_name_or_says_what_is_missing(tmp_path, make_synthetic_dataset):

@@ -12,6 +12,12 @@ function takes ``q (N, T, F, J)`` truth (NaN where not observed), ``qhat`` the e
 * :func:`fit_std_scale`: the factor per joint ``(F, J)`` on ``std`` that makes the 68 % and 95 %
   intervals cover what they claim on validation grasps (least squares over both levels on a
   log grid); a network's calibration stores it.
+* **Tails** (``nu``): with one scale a Gaussian interval can be right at 68 % or at 95 %, not
+  both, when the errors have heavier tails than a Gaussian's. Every function here also takes
+  ``nu``, the degrees of freedom of a Student-t error of the same standard deviation: the
+  interval is ``qhat +- k_p * std`` with ``k_p = t_nu^-1((1 + p) / 2) * sqrt((nu - 2) / nu)``
+  (``std`` stays the standard deviation; None = Gaussian, ``k_p = z_p``).
+  :func:`fit_std_shape` picks ``nu`` and the scale together.
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ from typing import Any
 
 import numpy as np
 from scipy.stats import norm
+from scipy.stats import t as student_t
 
 __all__ = [
     "LEVELS",
@@ -31,16 +38,28 @@ __all__ = [
     "coverage_table",
     "reliability",
     "fit_std_scale",
+    "fit_std_shape",
+    "NUS",
     "plot_reliability",
 ]
+
+#: the tail shapes :func:`fit_std_shape` tries: Gaussian first (kept on a tie), then Student-t
+#: degrees of freedom from light to heavy tails
+NUS: tuple[float | None, ...] = (None, 30.0, 20.0, 15.0, 10.0, 8.0, 6.0, 5.0, 4.0, 3.0)
 
 #: the nominal levels the reports use: one sigma (68.27 %) and 95 %
 LEVELS = (0.6827, 0.95)
 
 
-def z_of(level: float | np.ndarray) -> np.ndarray:
-    """Half-width in stds of the central interval of probability ``level``."""
-    return norm.ppf(0.5 + 0.5 * np.asarray(level, dtype=np.float64))
+def z_of(level: float | np.ndarray, nu: float | None = None) -> np.ndarray:
+    """Half-width in stds of the central interval of probability ``level``: Gaussian, or a
+    Student-t with ``nu`` > 2 degrees of freedom scaled to the same standard deviation."""
+    p = 0.5 + 0.5 * np.asarray(level, dtype=np.float64)
+    if nu is None:
+        return norm.ppf(p)
+    if not nu > 2:
+        raise ValueError(f"nu {nu}: expected more than 2 degrees of freedom (a finite std)")
+    return student_t.ppf(p, nu) * np.sqrt((nu - 2.0) / nu)
 
 
 def standardised_errors(q: np.ndarray, qhat: np.ndarray, std: np.ndarray) -> np.ndarray:
@@ -54,17 +73,21 @@ def standardised_errors(q: np.ndarray, qhat: np.ndarray, std: np.ndarray) -> np.
     return z
 
 
-def _covered(z: np.ndarray, level: float, axis=None) -> np.ndarray:
+def _covered(z: np.ndarray, level: float, axis=None, nu: float | None = None) -> np.ndarray:
     ok = np.isfinite(z)
-    inside = (z <= z_of(level)) & ok
+    inside = (z <= z_of(level, nu)) & ok
     with np.errstate(invalid="ignore"):
         return inside.sum(axis=axis) / ok.sum(axis=axis)
 
 
 def coverage(
-    q: np.ndarray, qhat: np.ndarray, std: np.ndarray, levels: Sequence[float] = LEVELS
+    q: np.ndarray,
+    qhat: np.ndarray,
+    std: np.ndarray,
+    levels: Sequence[float] = LEVELS,
+    nu: float | None = None,
 ) -> dict[str, Any]:
-    """Observed coverage of the nominal central intervals.
+    """Observed coverage of the nominal central intervals (``nu``: their tail shape).
 
     Returns:
         ``{"samples": n, "levels": [...], "pooled": [cov per level], "per_joint": [[F, J]
@@ -74,8 +97,8 @@ def coverage(
     return {
         "samples": int(np.isfinite(z).sum()),
         "levels": [float(p) for p in levels],
-        "pooled": [float(_covered(z, p)) for p in levels],
-        "per_joint": [_covered(z, p, axis=(0, 1)).tolist() for p in levels],
+        "pooled": [float(_covered(z, p, nu=nu)) for p in levels],
+        "per_joint": [_covered(z, p, axis=(0, 1), nu=nu).tolist() for p in levels],
     }
 
 
@@ -98,14 +121,18 @@ def coverage_table(cov: Mapping[str, Any], joint_names: Sequence[str]) -> list[d
 
 
 def reliability(
-    q: np.ndarray, qhat: np.ndarray, std: np.ndarray, levels: np.ndarray | None = None
+    q: np.ndarray,
+    qhat: np.ndarray,
+    std: np.ndarray,
+    levels: np.ndarray | None = None,
+    nu: float | None = None,
 ) -> dict[str, list[float]]:
     """Observed coverage at nominal ``levels`` (default 0.05 .. 0.95 and 0.99), pooled."""
     if levels is None:
         levels = np.r_[np.arange(0.05, 0.951, 0.05), 0.99]
     z = standardised_errors(q, qhat, std)
     zs = z[np.isfinite(z)]
-    obs = [float(np.mean(zs <= z_of(p))) if zs.size else float("nan") for p in levels]
+    obs = [float(np.mean(zs <= z_of(p, nu))) if zs.size else float("nan") for p in levels]
     return {"nominal": [float(p) for p in levels], "observed": obs}
 
 
@@ -116,8 +143,10 @@ def fit_std_scale(
     levels: Sequence[float] = LEVELS,
     per_joint: bool = True,
     min_samples: int = 50,
+    nu: float | None = None,
 ) -> np.ndarray:
-    """The factor on ``std`` whose intervals cover the nominal levels best on these grasps.
+    """The factor on ``std`` whose intervals (tail shape ``nu``) cover the nominal levels best
+    on these grasps.
 
     For each joint, the factor s minimising ``sum_p (coverage(s * std, p) - p)^2`` over a log
     grid from 1/100 to 100 (coverage is monotone in s, so the grid finds its one minimum).
@@ -128,7 +157,7 @@ def fit_std_scale(
     """
     z = standardised_errors(q, qhat, std)
     grid = np.geomspace(0.01, 100.0, 801)
-    zp = z_of(np.asarray(levels))
+    zp = z_of(np.asarray(levels), nu)
 
     def best(zs: np.ndarray) -> float:
         zs = np.sort(zs[np.isfinite(zs)])
@@ -149,6 +178,37 @@ def fit_std_scale(
                 if np.isfinite(zs).sum() >= min_samples:
                     out[f, j] = best(zs)
     return out
+
+
+def fit_std_shape(
+    q: np.ndarray,
+    qhat: np.ndarray,
+    std: np.ndarray,
+    levels: Sequence[float] = LEVELS,
+    per_joint: bool = True,
+    nus: Sequence[float | None] = NUS,
+) -> tuple[float | None, np.ndarray, dict[str, float]]:
+    """The tail shape and scale whose intervals cover the nominal levels best together.
+
+    For each ``nu`` in ``nus`` (None = Gaussian), :func:`fit_std_scale` with that shape, then
+    the pooled coverage loss ``sum_p (coverage_p - p)^2`` over every observed angle; the
+    lowest wins (the first on a tie, so Gaussian unless a tail does strictly better).
+
+    Returns:
+        ``(nu, scale (F, J), losses)``: ``losses`` maps each shape tried (``"gaussian"`` or
+        its nu) to its pooled loss.
+    """
+    losses: dict[str, float] = {}
+    best: tuple[float, float | None, np.ndarray] | None = None
+    for nu in nus:
+        scale = fit_std_scale(q, qhat, std, levels, per_joint=per_joint, nu=nu)
+        cov = coverage(q, qhat, std * scale, levels, nu=nu)["pooled"]
+        loss = float(sum((c - p) ** 2 for c, p in zip(cov, levels, strict=True)))
+        losses["gaussian" if nu is None else f"{nu:g}"] = loss
+        if best is None or loss < best[0]:
+            best = (loss, nu, scale)
+    assert best is not None, "nus is empty"
+    return best[1], best[2], losses
 
 
 def plot_reliability(

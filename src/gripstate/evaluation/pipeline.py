@@ -160,11 +160,13 @@ def predict_with_std(est: Estimator, batch: Any) -> tuple[np.ndarray, np.ndarray
 def std_info(est: Estimator) -> dict[str, Any]:
     """What ``metrics["uncertainty"]`` records of where an estimator's std comes from:
     ``std_source`` (a network's: ``"head"``, ``"spread"``, ``"total"``, ...; None when it
-    does not say) and ``calibrated`` (a fitted scale is applied; None when it does not say)."""
+    does not say), ``calibrated`` (a fitted scale is applied; None when it does not say) and
+    ``std_nu`` (the calibration's tail shape, :attr:`Calibration.nu`; None: Gaussian)."""
     cal = getattr(est, "calibration", _NOT_SAID)
     return {
         "std_source": getattr(est, "std_source", None),
         "calibrated": None if cal is _NOT_SAID else cal is not None,
+        "std_nu": getattr(cal, "nu", None),
     }
 
 

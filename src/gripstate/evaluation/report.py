@@ -311,7 +311,8 @@ def _uncertainty(doc: Document, metrics: Mapping[str, Any]) -> None:
     doc.p(
         "For each estimator that gives a per-joint standard deviation, the share of observed "
         "true angles inside its central Gaussian interval qhat +- z std of nominal probability "
-        "p (z = 1 for 68.27 %, 1.96 for 95 %), pooled over joints and "
+        "p (z = 1 for 68.27 %, 1.96 for 95 %; the Student-t interval of the same std where the "
+        "calibration names a tail shape, nu, shown with the source), pooled over joints and "
         f"{pooled_over}. A calibrated std covers what it claims; below nominal it is "
         f"overconfident, above it too cautious. Within +-{COVERAGE_TOLERANCE:g} points of "
         "nominal counts as calibrated here. Estimators without a std are not listed."
@@ -326,6 +327,8 @@ def _uncertainty(doc: Document, metrics: Mapping[str, Any]) -> None:
         source = u.get("std_source") or "--"
         if u.get("calibrated") is not None:
             source += ", calibrated" if u["calibrated"] else ", not calibrated"
+        if u.get("std_nu") is not None:
+            source += f", t nu={u['std_nu']:g}"
         rows.append(
             [
                 name,

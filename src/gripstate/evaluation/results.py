@@ -12,9 +12,9 @@ always resampled together; differences are paired (the same clusters drawn for b
 ``seeds`` holds the spread over seeds and ``folds`` the per-fold table.
 
 Estimators that give a per-joint standard deviation (``predict_with_std``) also get the
-coverage of their nominal Gaussian intervals and a reliability curve
-(:func:`uncertainty_metrics`, from :mod:`gripstate.evaluation.calibration`), pooled over
-seeds, grasps and joints.
+coverage of their nominal intervals (Gaussian, or Student-t with the calibration's ``nu``)
+and a reliability curve (:func:`uncertainty_metrics`, from
+:mod:`gripstate.evaluation.calibration`), pooled over seeds, grasps and joints.
 """
 
 from __future__ import annotations
@@ -360,8 +360,9 @@ def uncertainty_metrics(
     info: Mapping[str, Mapping[str, Any]] | None = None,
     levels: Sequence[float] = C.LEVELS,
 ) -> dict[str, Any]:
-    """Coverage of the nominal Gaussian intervals and the reliability curve of every estimator
-    that gives a standard deviation (``metrics["uncertainty"]``, see docs/evaluation.md).
+    """Coverage of the nominal intervals (Gaussian unless ``std_nu``) and the reliability curve
+    of every estimator that gives a standard deviation (``metrics["uncertainty"]``, see
+    docs/evaluation.md).
 
     Args:
         batch: the N evaluated grasps (truth ``q``, NaN or outside ``valid`` = not observed).
@@ -369,7 +370,8 @@ def uncertainty_metrics(
         stds: name -> the std of that estimate, the prediction's shape or (N, T, F, J) for
             every seed, rad; None (or a name left out) = no std, and the estimator is absent
             from the result.
-        info: name -> facts stored beside its coverage (e.g. ``std_source``, ``calibrated``).
+        info: name -> facts stored beside its coverage (e.g. ``std_source``, ``calibrated``;
+            ``std_nu``, the tail shape of its intervals, see :func:`calibration.z_of`).
         levels: nominal probabilities of the central intervals ``qhat +- z_p * std``.
     Returns:
         ``{"levels": [...], "estimators": {name: {"std_source", "calibrated", "n_observed",
@@ -398,7 +400,8 @@ def uncertainty_metrics(
         flat = (-1, *q.shape[2:])  # seeds stacked along the grasp axis
         t = np.broadcast_to(truth, q.shape).reshape(flat)
         qh, sh = q.reshape(flat), s.reshape(flat)
-        cov = C.coverage(t, qh, sh, levels)
+        nu = dict((info or {}).get(name, {})).get("std_nu")  # the intervals' tail shape
+        cov = C.coverage(t, qh, sh, levels, nu=nu)
         counted = np.isfinite(C.standardised_errors(t, qh, sh))
         out[name] = {
             **dict((info or {}).get(name, {})),
@@ -406,7 +409,7 @@ def uncertainty_metrics(
             "n_samples": cov["samples"],
             "mean_std": float(sh[counted].mean()) if counted.any() else math.nan,
             "coverage": cov,
-            "reliability": C.reliability(t, qh, sh),
+            "reliability": C.reliability(t, qh, sh, nu=nu),
         }
     return {"levels": [float(p) for p in levels], "estimators": out}
 

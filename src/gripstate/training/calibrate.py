@@ -18,7 +18,7 @@ import numpy as np
 from gripstate.dataset.io import Dataset
 from gripstate.estimators.networks.estimator import NetworkEstimator
 from gripstate.estimators.networks.uncertainty import Calibration
-from gripstate.evaluation.calibration import coverage, fit_std_scale
+from gripstate.evaluation.calibration import coverage, fit_std_scale, fit_std_shape
 
 __all__ = ["calibrate", "gaussian_nll"]
 
@@ -38,6 +38,7 @@ def calibrate(
     grasps: list[str],
     source: str | None = None,
     per_joint: bool = True,
+    shape: bool = False,
 ) -> Calibration:
     """The calibration of ``est`` fitted on ``grasps`` of ``dataset`` (its validation grasps).
 
@@ -47,6 +48,9 @@ def calibrate(
         grasps: the grasps to fit on (never test grasps).
         source: force one std source (default: the best by validation NLL).
         per_joint: one scale per joint (else one for all).
+        shape: also fit the errors' tail shape (``Calibration.nu``) for the chosen source,
+            with its scale (:func:`~gripstate.evaluation.calibration.fit_std_shape`); else
+            the intervals are Gaussian.
     Raises:
         ValueError: no grasps, or no ground truth in them.
     """
@@ -73,14 +77,20 @@ def calibrate(
     if not fitted:
         raise ValueError(f"std source {source!r} is not one of {list(raws)}")
     best = min(fitted, key=lambda s: scores[s]["nll"])
-    return Calibration(
-        best,
-        fitted[best],
-        {
-            "fitted_on": "validation grasps",
-            "grasps": len(batch),
-            "levels": [0.6827, 0.95],
-            "per_joint": per_joint,
-            "sources": scores,
-        },
-    )
+    info: dict[str, Any] = {
+        "fitted_on": "validation grasps",
+        "grasps": len(batch),
+        "levels": [0.6827, 0.95],
+        "per_joint": per_joint,
+        "sources": scores,
+    }
+    nu = None
+    if shape:
+        raw = raws[best]
+        nu, fitted[best], losses = fit_std_shape(truth, qhat, raw, per_joint=per_joint)
+        info["shape"] = {
+            "chosen": "gaussian" if nu is None else nu,
+            "coverage_loss": losses,  # sum over the levels of (coverage - level)^2, pooled
+            "coverage_scaled": coverage(truth, qhat, raw * fitted[best], nu=nu)["pooled"],
+        }
+    return Calibration(best, fitted[best], info, nu)

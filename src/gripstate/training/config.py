@@ -335,7 +335,7 @@ def _finetune() -> RunConfig:
     # the number of epochs is fixed, and the std keeps the initial network's calibration.
     return RunConfig(
         name="finetuned",
-        network=_pretrained("analytical").network,
+        network=_pretrained(None).network,  # the shipped network (pretrained-plain)
         train=TrainConfig(
             epochs=40,
             lr=0.0003,

@@ -13,7 +13,9 @@ A network can say how unsure it is in up to three ways (``SOURCES``):
 A :class:`Calibration` (``calibration.json`` in a run folder) names the source and a scale per
 joint ``(F, J)``, fitted on validation grasps so that the nominal intervals cover what they
 claim (:func:`gripstate.evaluation.calibration.fit_std_scale`). Calibrated std =
-scale * raw std (for ``"constant"``: scale, rad).
+scale * raw std (for ``"constant"``: scale, rad). It may also name the errors' tail shape,
+``nu``: the degrees of freedom of a Student-t of that std (None: Gaussian), which sets how
+wide the 68 % and 95 % intervals are in stds (:func:`gripstate.evaluation.calibration.z_of`).
 
 Shapes: B network rows, T samples, O outputs; K ensemble members.
 """
@@ -88,11 +90,14 @@ class Calibration:
         source: one of :data:`SOURCES`.
         scale: (F, J) factor on the raw std (rad for ``"constant"``).
         info: how it was fitted (grasps, coverage before and after); JSON-able.
+        nu: the errors' tail shape, Student-t degrees of freedom (> 2); None: Gaussian. The
+            std is the standard deviation either way; ``nu`` sets the intervals' width in stds.
     """
 
     source: str
     scale: np.ndarray
     info: dict[str, Any] = field(default_factory=dict)
+    nu: float | None = None
 
     def __post_init__(self) -> None:
         if self.source not in SOURCES:
@@ -100,17 +105,22 @@ class Calibration:
         self.scale = np.asarray(self.scale, dtype=np.float64)
         if self.scale.ndim != 2 or not np.all(np.isfinite(self.scale)) or np.any(self.scale <= 0):
             raise ValueError("calibration.scale: expected an (F, J) array of positive numbers")
+        if self.nu is not None and not (isinstance(self.nu, int | float) and self.nu > 2):
+            raise ValueError(f"calibration.nu: expected a number above 2 or null, got {self.nu!r}")
 
     def to_dict(self) -> dict[str, Any]:
-        return {"source": self.source, "scale": self.scale.tolist(), **self.info}
+        tail = {} if self.nu is None else {"nu": float(self.nu)}
+        return {"source": self.source, "scale": self.scale.tolist(), **tail, **self.info}
 
     @classmethod
     def from_dict(cls, d: Any, source: str = CALIBRATION_FILE) -> Calibration:
         if not isinstance(d, dict) or "source" not in d or "scale" not in d:
             raise ValueError(f"{source}: expected an object with fields 'source' and 'scale'")
-        info = {k: v for k, v in d.items() if k not in ("source", "scale")}
+        info = {k: v for k, v in d.items() if k not in ("source", "scale", "nu")}
         try:
-            return cls(str(d["source"]), np.asarray(d["scale"], dtype=np.float64), info)
+            return cls(
+                str(d["source"]), np.asarray(d["scale"], dtype=np.float64), info, d.get("nu")
+            )
         except (TypeError, ValueError) as e:
             raise ValueError(f"{source}: {e}") from None
 

@@ -7,6 +7,9 @@ loop's spacing (one request per ``--period`` ms, so each one wakes idle processe
 
 * ``socket_echo``: a 12-byte echo over loopback to a plain asyncio server in another process:
   what the machine's wake-ups and loopback cost before any Modbus;
+* ``bare_pymodbus``: pymodbus's client reading 8 input registers from a bare pymodbus asyncio
+  server (a plain register block, no gripstate code) in another process: the library's own
+  round trip, the floor under any register model served with it;
 * ``status``: ``RobotiqGripper.status()`` against ``serve-sim`` (kinematic) in another process,
   the live loop's read;
 * ``status_in_process``, ``server_handling``, ``server_send``: the same read against a server
@@ -52,6 +55,20 @@ ECHO = textwrap.dedent(
 )
 
 
+BARE_PYMODBUS = textwrap.dedent(
+    """
+    import asyncio, sys, warnings
+    warnings.simplefilter("ignore")
+    from pymodbus.datastore import (
+        ModbusDeviceContext, ModbusSequentialDataBlock, ModbusServerContext)
+    from pymodbus.server import StartAsyncTcpServer
+    block = ModbusSequentialDataBlock(1, [0] * 16)
+    ctx = ModbusServerContext(devices=ModbusDeviceContext(ir=block, hr=block), single=True)
+    asyncio.run(StartAsyncTcpServer(context=ctx, address=("127.0.0.1", int(sys.argv[1]))))
+    """
+)
+
+
 def _stats(seconds: list[float], skip: int) -> dict[str, float]:
     a = np.asarray(seconds[skip:]) * 1e3
     return {
@@ -86,6 +103,26 @@ def socket_echo(n: int, period_s: float) -> list[float]:
                 s.recv(64)
 
             return _paced(once, n, period_s)
+    finally:
+        proc.kill()
+        proc.wait()
+
+
+def bare_pymodbus(n: int, period_s: float) -> list[float]:
+    from pymodbus.client import ModbusTcpClient
+
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-c", BARE_PYMODBUS, str(port)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    try:
+        wait_port(port)
+        client = ModbusTcpClient("127.0.0.1", port=port, timeout=1.0, retries=1)
+        client.connect()
+        try:
+            return _paced(lambda: client.read_input_registers(0, count=8, device_id=0), n,
+                          period_s)  # fmt: skip
+        finally:
+            client.close()
     finally:
         proc.kill()
         proc.wait()
@@ -152,10 +189,12 @@ def main() -> None:
     meta = run_meta(("gripstate", "numpy", "pymodbus"), requests=a.requests, period_ms=a.period)
     n, period, skip = a.requests, a.period / 1000.0, max(1, a.requests // 10)
     echo = _stats(socket_echo(n, period), skip)
+    bare = _stats(bare_pymodbus(n, period), skip)
     status = _stats(status_read(n, period), skip)
     total, handling, sending = server_handling(n, period)
     results = {
         "socket_echo": echo,
+        "bare_pymodbus": bare,
         "status": status,
         "status_in_process": _stats(total, skip),
         "server_handling": _stats(handling, skip),

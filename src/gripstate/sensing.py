@@ -105,6 +105,7 @@ class TaxelConditioner:
         self.adc_max = adc_max
         self._recent: deque[np.ndarray] = deque(maxlen=zero_samples)
         self._zero = np.zeros(self.shape)
+        self._span = np.maximum(adc_max - self._zero, MIN_SPAN_COUNTS)  # condition()'s divisor
 
     def observe(self, raw: np.ndarray) -> None:
         """Remember one raw sample (counts, ``shape``) for the zeroing window."""
@@ -115,6 +116,7 @@ class TaxelConditioner:
         if not self._recent:
             raise ValueError("no sample observed yet: nothing to zero on")
         self._zero = np.mean(np.stack(list(self._recent)), axis=0)
+        self._span = np.maximum(self.adc_max - self._zero, MIN_SPAN_COUNTS)
         return self._zero.copy()
 
     @property
@@ -122,5 +124,9 @@ class TaxelConditioner:
         return self._zero.copy()
 
     def condition(self, raw: np.ndarray) -> np.ndarray:
-        """The reading of ``raw`` (counts, ``shape``) against the current zero, [0, 1]."""
-        return condition(np.asarray(raw).reshape(self.shape), self._zero, self.adc_max)
+        """The reading of ``raw`` (counts, ``shape``) against the current zero, [0, 1]:
+        :func:`condition`'s arithmetic, its divisor kept from :meth:`zero` (one live sample
+        costs a subtraction, a division and a clip)."""
+        x = np.subtract(np.reshape(raw, self.shape), self._zero, dtype=np.float64)
+        x /= self._span
+        return np.clip(x, 0.0, 1.0, out=x)

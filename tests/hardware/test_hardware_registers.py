@@ -21,6 +21,7 @@ from gripstate.hardware.robotiq_registers import (
     ObjectStatus,
     RegisterError,
     decode_command,
+    decode_positions,
     decode_status,
     encode_command,
     encode_status,
@@ -186,3 +187,27 @@ def test_fault_codes():
     assert "activation" in fault_description(0x0D) and "major" in fault_description(0x0D)
     assert "reset" in fault_description(0x0F)
     assert "unknown" in fault_description(0x0C)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.integers(0, 0xFFFF), min_size=8, max_size=8))
+def test_the_live_loops_light_decode_agrees_with_the_full_one(registers):
+    # decode_positions (gPO and gMOD only, the live tick's read) against decode_status
+    status = decode_status(registers)
+    for names in (("A", "B", "C"), ("C", "A"), ("S",)):
+        pos, mode = decode_positions(registers, names)
+        assert pos == status.positions(names) and mode is status.mode
+
+
+def test_the_light_decode_checks_what_the_full_one_checks():
+    with pytest.raises(RegisterError, match="expected 8 registers"):
+        decode_positions([0] * 7)
+    with pytest.raises(RegisterError, match="0..65535"):
+        decode_positions([0] * 7 + [70000])
+    with pytest.raises(RegisterError, match="expected some of"):
+        decode_positions([0] * 8, ("A", "D"))
+    # numpy integers and bools still pass through the checked path
+    import numpy as np
+
+    regs = [np.uint16(0xF9 << 8), *([True] + [0] * 6)]
+    assert decode_positions(regs)[0] == decode_status(regs).positions()

@@ -118,3 +118,24 @@ def test_resume_holds_free_fingers_at_their_positions(finger):
     others = [n for n in "ABC" if n != finger]
     assert all(final.fingers[n].position == 120 for n in others)
     assert final.fingers[finger].position == 200
+
+
+def test_the_registers_and_the_typed_status_tell_the_same_state():
+    # status_registers() packs the fields directly (the Modbus read); status() is the typed
+    # form: both at every step of an activation, a close onto an obstacle and a release
+    from gripstate.hardware.robotiq_registers import encode_status
+
+    clock = FakeClock(50.0)
+    sim = SimulatedGripper(SimulatedGripperConfig(activation_time_s=0.1), clock=clock)
+    sim.set_obstacle("B", 120.0)
+    steps = [dict(activate=True), dict(activate=True, go=True,
+             fingers={"A": FingerCommand(200, 255, 10)}), dict(activate=True, auto_release=True)]
+    seen = set()
+    for cmd in steps:
+        write(sim, **cmd)
+        for _ in range(40):
+            regs = sim.status_registers()
+            assert regs == encode_status(sim.status())
+            seen.add(regs[0] >> 8)
+            clock.sleep(0.05)
+    assert len(seen) >= 4  # the status byte moved through several states

@@ -156,7 +156,12 @@ class JsonLinesSink:
         self.owns = owns
 
     def write(self, record: dict[str, Any]) -> None:
-        self.stream.write(json.dumps(record) + "\n")
+        self.write_line(json.dumps(record) + "\n")
+
+    def write_line(self, line: str) -> None:
+        """One sample already serialised (``json.dumps(record) + "\\n"``): the live loop makes
+        the line once for every sink that takes lines."""
+        self.stream.write(line)
         self.stream.flush()
 
     def close(self) -> None:
@@ -183,10 +188,14 @@ class RobotiqSource:
         self.mode: str | None = None
 
     def read_positions(self) -> np.ndarray:
-        status = self.gripper.status()
-        mode = getattr(status, "mode", None)
+        fast = getattr(self.gripper, "positions_and_mode", None)
+        if fast is not None:  # RobotiqGripper: one read, only gPO and gMOD decoded
+            positions, mode = fast(self.names)
+        else:  # any other gripper object with a typed status()
+            status = self.gripper.status()
+            positions, mode = status.positions(self.names), getattr(status, "mode", None)
         self.mode = mode.name.lower() if mode is not None else None
-        return np.asarray(status.positions(self.names), dtype=np.float64)
+        return np.asarray(positions, dtype=np.float64)
 
     def reconnect(self) -> None:
         self.gripper.reconnect()
@@ -706,8 +715,15 @@ def run_live(
                     s.event({"reset": {"source": reset_by, "grasp": grasp, "tick": tick,
                                        "time": record["time"]}})  # fmt: skip
                 reset_by = None
+            line = None  # the sample's JSON line, made once for every sink that takes lines
             for s in out:
-                s.write(record)
+                write_line = getattr(s, "write_line", None)
+                if write_line is None:
+                    s.write(record)
+                    continue
+                if line is None:
+                    line = json.dumps(record) + "\n"
+                write_line(line)
             if on_sample is not None:
                 on_sample(record)
             summary.samples += 1

@@ -271,7 +271,12 @@ class RecordingJournal:
 
     def write(self, record: dict[str, Any]) -> None:
         """Append one sample record (flushed; fsynced when ``sync_every_s`` has passed)."""
-        self._file.write(json.dumps(record) + "\n")
+        self.write_line(json.dumps(record) + "\n")
+
+    def write_line(self, line: str) -> None:
+        """:meth:`write` of a record already serialised (``json.dumps(record) + "\\n"``, one
+        line): the live loop serialises each sample once for all its line sinks."""
+        self._file.write(line)
         self._file.flush()
         self.samples += 1
         if self._syncer is None and self._clock() - self._last_sync >= self.sync_every_s:

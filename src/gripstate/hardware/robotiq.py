@@ -50,6 +50,7 @@ from gripstate.hardware.robotiq_registers import (
     MotionStatus,
     ObjectStatus,
     RegisterError,
+    decode_positions,
     decode_status,
     encode_command,
 )
@@ -353,6 +354,17 @@ class RobotiqGripper:
                 f"expected {N_REGISTERS}"
             )
         return regs
+
+    def positions_and_mode(
+        self, names: tuple[str, ...] = ("A", "B", "C")
+    ) -> tuple[list[int], GraspMode]:
+        """One status read, decoded only as far as the live loop needs: the named fingers'
+        encoder positions (gPO, 0..255) and the grasping mode (see
+        :func:`~gripstate.hardware.robotiq_registers.decode_positions`)."""
+        try:
+            return decode_positions(self.read_registers(), names)
+        except RegisterError as e:
+            raise GripperError(f"gripper at {self.address}: malformed status ({e})") from None
 
     def status(self) -> GripperStatus:
         """Read and decode the status block."""

@@ -24,6 +24,7 @@ simulated gripper and the tests share one definition.
 from __future__ import annotations
 
 import operator
+import struct
 from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Any
@@ -56,6 +57,7 @@ __all__ = [
     "decode_command",
     "encode_status",
     "decode_status",
+    "decode_positions",
 ]
 
 N_REGISTERS = 8  # registers per block (command or status)
@@ -149,6 +151,7 @@ STATUS_FIELDS: tuple[Field, ...] = (
     *_finger_bytes("C", 9, ("gPR", "gPO", "gCU"), _STA_FINGER_DOCS),
     *_finger_bytes("S", 12, ("gPR", "gPO", "gCU"), _STA_FINGER_DOCS),
 )
+_STATUS_AT = {f.name: f for f in STATUS_FIELDS}  # name -> field, for single-field reads
 
 
 class GraspMode(IntEnum):
@@ -158,6 +161,9 @@ class GraspMode(IntEnum):
     PINCH = 1
     WIDE = 2
     SCISSOR = 3
+
+
+_MODES = tuple(GraspMode)  # gMOD value -> mode (two bits: every value is a mode)
 
 
 class ActivationStatus(IntEnum):
@@ -259,9 +265,14 @@ def _as_int(value: Any, what: str, lo: int, hi: int) -> int:
     return v
 
 
+_PACK_REGISTERS = struct.Struct(f">{N_REGISTERS}H")  # 8 big-endian 16-bit registers
+
+
 def registers_to_bytes(registers: list[int], what: str = "registers") -> bytes:
     """8 registers (16-bit each) -> 16 bytes, high byte of each register first."""
     regs = list(registers)
+    if len(regs) == N_REGISTERS and all(type(r) is int and 0 <= r <= 0xFFFF for r in regs):
+        return _PACK_REGISTERS.pack(*regs)  # the live loop's case: one call, no checks left
     if len(regs) != N_REGISTERS:
         raise RegisterError(f"{what}: expected {N_REGISTERS} registers, got {len(regs)}")
     out = bytearray()
@@ -275,19 +286,36 @@ def bytes_to_registers(data: bytes) -> list[int]:
     """16 bytes -> 8 registers, high byte first."""
     if len(data) != N_BYTES:
         raise RegisterError(f"expected {N_BYTES} bytes, got {len(data)}")
-    return [(data[2 * k] << 8) | data[2 * k + 1] for k in range(N_REGISTERS)]
+    return list(_PACK_REGISTERS.unpack(data))
+
+
+_Layout = tuple[frozenset[str], tuple[tuple[str, int, int, int], ...]]
+_LAYOUTS: dict[tuple[Field, ...], _Layout] = {}
+
+
+def _layout(fields: tuple[Field, ...]) -> _Layout:
+    """The field names and ``(name, byte, shift, max value)`` of a map, computed once."""
+    out = _LAYOUTS.get(fields)
+    if out is None:
+        out = _LAYOUTS[fields] = (
+            frozenset(f.name for f in fields),
+            tuple((f.name, f.byte, f.shift, f.max_value) for f in fields),
+        )
+    return out
 
 
 def pack_fields(values: dict[str, int], fields: tuple[Field, ...]) -> bytes:
     """Field values (missing = 0) -> 16 bytes. Unknown names and out-of-range values raise."""
-    names = {f.name for f in fields}
-    unknown = sorted(set(values) - names)
-    if unknown:
+    names, layout = _layout(fields)
+    if not names.issuperset(values):
+        unknown = sorted(set(values) - names)
         raise RegisterError(f"unknown register fields {unknown}; expected some of {sorted(names)}")
     out = bytearray(N_BYTES)
-    for f in fields:
-        v = _as_int(values.get(f.name, 0), f.name, 0, f.max_value)
-        out[f.byte] |= v << f.shift
+    for name, byte, shift, top in layout:
+        v = values.get(name, 0)
+        if type(v) is not int or not 0 <= v <= top:  # bools, numpy integers, errors
+            v = _as_int(v, name, 0, top)
+        out[byte] |= v << shift
     return bytes(out)
 
 
@@ -295,7 +323,7 @@ def unpack_fields(data: bytes, fields: tuple[Field, ...]) -> dict[str, int]:
     """16 bytes -> {field name: value}."""
     if len(data) != N_BYTES:
         raise RegisterError(f"expected {N_BYTES} bytes, got {len(data)}")
-    return {f.name: (data[f.byte] >> f.shift) & f.max_value for f in fields}
+    return {name: (data[byte] >> shift) & top for name, byte, shift, top in _layout(fields)[1]}
 
 
 # ---- typed command ------------------------------------------------------------------------
@@ -407,8 +435,11 @@ class FingerStatus:
 
     def __post_init__(self) -> None:
         for name in ("requested", "position", "current"):
-            object.__setattr__(self, name, _as_int(getattr(self, name), name, 0, BYTE_MAX))
-        object.__setattr__(self, "object", ObjectStatus(self.object))
+            v = getattr(self, name)
+            if type(v) is not int or not 0 <= v <= BYTE_MAX:  # a plain byte needs no check
+                object.__setattr__(self, name, _as_int(v, name, 0, BYTE_MAX))
+        if type(self.object) is not ObjectStatus:
+            object.__setattr__(self, "object", ObjectStatus(self.object))
 
 
 @dataclass(frozen=True)
@@ -434,10 +465,12 @@ class GripperStatus:
     fingers: dict[str, FingerStatus]
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "mode", GraspMode(self.mode))
-        object.__setattr__(self, "activation", ActivationStatus(self.activation))
-        object.__setattr__(self, "motion", MotionStatus(self.motion))
-        object.__setattr__(self, "fault", _as_int(self.fault, "fault", 0, BYTE_MAX))
+        for name, kind in (("mode", GraspMode), ("activation", ActivationStatus),
+                           ("motion", MotionStatus)):  # fmt: skip
+            if type(getattr(self, name)) is not kind:
+                object.__setattr__(self, name, kind(getattr(self, name)))
+        if type(self.fault) is not int or not 0 <= self.fault <= BYTE_MAX:
+            object.__setattr__(self, "fault", _as_int(self.fault, "fault", 0, BYTE_MAX))
         missing = [n for n in FINGERS if n not in self.fingers]
         if missing or len(self.fingers) != len(FINGERS):
             raise RegisterError(f"fingers: expected exactly {FINGERS}, got {sorted(self.fingers)}")
@@ -486,6 +519,24 @@ def encode_status(status: GripperStatus) -> list[int]:
         values.update({f"gDT{n}": int(f.object), f"gPR{n}": f.requested, f"gPO{n}": f.position})
         values[f"gCU{n}"] = f.current
     return bytes_to_registers(pack_fields(values, STATUS_FIELDS))
+
+
+def decode_positions(
+    registers: list[int], names: tuple[str, ...] = ("A", "B", "C")
+) -> tuple[list[int], GraspMode]:
+    """Only what the live loop reads from the 8 status registers: the encoder positions
+    (gPO, 0..255) of the named fingers, in that order, and the grasping mode (gMOD).
+
+    The same field map and register checks as :func:`decode_status`, without building the
+    typed status (a live tick's read, where the full decode was a fifth of the round trip).
+    """
+    data = registers_to_bytes(registers, "status registers")
+    try:
+        pos = [data[_STATUS_AT[f"gPO{n}"].byte] for n in names]  # whole bytes
+    except KeyError:
+        raise RegisterError(f"fingers {list(names)}: expected some of {FINGERS}") from None
+    mod = _STATUS_AT["gMOD"]
+    return pos, _MODES[(data[mod.byte] >> mod.shift) & mod.max_value]
 
 
 def decode_status(registers: list[int]) -> GripperStatus:

@@ -50,15 +50,17 @@ from dataclasses import dataclass, field
 from gripstate.hardware.robotiq_registers import (
     FINGERS,
     N_REGISTERS,
+    STATUS_FIELDS,
     ActivationStatus,
-    FingerStatus,
     GraspMode,
     GripperCommand,
     GripperStatus,
     MotionStatus,
     ObjectStatus,
+    bytes_to_registers,
     decode_command,
-    encode_status,
+    decode_status,
+    pack_fields,
 )
 
 __all__ = [
@@ -191,8 +193,13 @@ class SimulatedGripper:
             self._apply(cmd)
 
     def status_registers(self) -> list[int]:
-        """The 8 status registers now (advances the model to ``clock()`` first)."""
-        return encode_status(self.status())
+        """The 8 status registers now (advances the model to ``clock()`` first): what a
+        Modbus read answers, packed from the field values without building the typed status
+        (:meth:`status` decodes these same registers)."""
+        with self._lock:
+            self._advance(self._clock())
+            values = self._status_values()
+        return bytes_to_registers(pack_fields(values, STATUS_FIELDS))
 
     def command_registers(self) -> list[int]:
         """The last command written (what a read of the command registers returns)."""
@@ -353,6 +360,10 @@ class SimulatedGripper:
             f.current = 0
 
     def _status(self) -> GripperStatus:
+        return decode_status(bytes_to_registers(pack_fields(self._status_values(), STATUS_FIELDS)))
+
+    def _status_values(self) -> dict[str, int]:
+        """The status fields now (gACT ... gCUS), from the model's state."""
         # gGTO is 0 while an activation, mode change or automatic release runs (section 4.5).
         go = (
             self._command.go
@@ -360,16 +371,16 @@ class SimulatedGripper:
             and self._activation == ActivationStatus.DONE
             and not self._releasing
         )
-        fingers = {
-            n: FingerStatus(
-                requested=self._command.fingers[n].position,  # the rPR byte as written
-                position=int(round(f.position)),
-                current=min(255, int(f.current)),
-                object=f.obj if go else ObjectStatus.MOVING,  # gDT is 0 unless gGTO = 1
-            )
-            for n, f in self._fingers.items()
-        }
-        abc = [fingers[n].object for n in ("A", "B", "C")]
+        values: dict[str, int] = {}
+        abc = []
+        for n, f in self._fingers.items():
+            obj = f.obj if go else ObjectStatus.MOVING  # gDT is 0 unless gGTO = 1
+            values[f"gDT{n}"] = int(obj)
+            values[f"gPR{n}"] = self._command.fingers[n].position  # the rPR byte as written
+            values[f"gPO{n}"] = int(round(f.position))
+            values[f"gCU{n}"] = min(255, int(f.current))
+            if n in ("A", "B", "C"):
+                abc.append(obj)
         if not go or any(o == ObjectStatus.MOVING for o in abc):
             motion = MotionStatus.MOVING  # gSTA 0 (only meaningful with gGTO = 1)
         elif all(o == ObjectStatus.AT_REQUEST for o in abc):
@@ -379,15 +390,15 @@ class SimulatedGripper:
         else:
             motion = MotionStatus.SOME_STOPPED
         releasing = self._releasing or self._fault == 0x0F
-        return GripperStatus(
-            activated=self._command.activate and (self._activated or releasing),
-            mode=self._mode,
-            go=go,
-            activation=ActivationStatus.RESET if releasing else self._activation,
-            motion=motion,
-            fault=self._fault,
-            fingers=fingers,
+        values.update(
+            gACT=int(self._command.activate and (self._activated or releasing)),
+            gMOD=int(self._mode),
+            gGTO=int(go),
+            gIMC=int(ActivationStatus.RESET if releasing else self._activation),
+            gSTA=int(motion),
+            gFLT=self._fault,
         )
+        return values
 
     # ---- Modbus datastore hook ------------------------------------------------------------
     async def modbus_action(

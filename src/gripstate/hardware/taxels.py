@@ -153,21 +153,20 @@ def parse_line(
     text = line.strip()
     if not text or text.startswith("#"):
         return None
-    parts = [p.strip() for p in text.split(",")]
-    expected = f"expected {n_values} comma-separated integers 0..{adc_max}"
+    parts = text.split(",")
     if len(parts) != n_values:
+        expected = f"expected {n_values} comma-separated integers 0..{adc_max}"
         raise TaxelError(f"{source}: {expected}, got {len(parts)} fields in {text[:80]!r}")
     try:
-        values = np.array([int(p, 10) for p in parts], dtype=np.int64)
+        ints = [int(p, 10) for p in parts]  # int() ignores the spaces around a field
     except ValueError:
+        expected = f"expected {n_values} comma-separated integers 0..{adc_max}"
         raise TaxelError(f"{source}: {expected}, got {text[:80]!r}") from None
-    bad = np.flatnonzero((values < 0) | (values > adc_max))
-    if bad.size:
-        raise TaxelError(
-            f"{source}: {expected}; field {int(bad[0]) + 1} is {int(values[bad[0]])} in "
-            f"{text[:80]!r}"
-        )
-    return values
+    if min(ints) < 0 or max(ints) > adc_max:
+        i = next(i for i, v in enumerate(ints) if not 0 <= v <= adc_max)
+        expected = f"expected {n_values} comma-separated integers 0..{adc_max}"
+        raise TaxelError(f"{source}: {expected}; field {i + 1} is {ints[i]} in {text[:80]!r}")
+    return np.array(ints, dtype=np.int64)
 
 
 def format_line(counts: np.ndarray | list[int]) -> bytes:

@@ -465,6 +465,12 @@ def live_modbus_rtt(res: dict[str, Any]) -> str:
         f"{res['server_send']['p50_ms']:.2f} ms sending, leaving {rest:.2f} ms for the client "
         f"and the wake-ups; a plain 12-byte asyncio echo between two processes at the same "
         f"spacing {pp('socket_echo')}"
+        + (
+            f"; pymodbus's client reading 8 registers from a bare pymodbus server (no "
+            f"gripstate code) in another process {pp('bare_pymodbus')}"
+            if "bare_pymodbus" in res
+            else ""
+        )
     )
 
 

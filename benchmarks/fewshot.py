@@ -20,18 +20,19 @@ per joint, with a reliability curve. Held-out worlds are for reporting only: not
 chosen on them.
 
 ``--choose`` picks the fine-tuning schedule instead, on development data only (the default
-simulated world, not a held-out one): for k in (3, 12) labelled grasps and each learning rate,
-fine-tune and record the error every 10 epochs on the other grasps of the default
-experiment's training split (its 80/20 split, seed 0: the 12 test grasps are never used);
-prints the best (lr, epochs) by mean error over the ks, which the ``finetune`` preset then
-holds.
+simulated world and, with ``--choose-dev``, the development worlds; never a held-out one): for
+k in (3, 12) labelled grasps and each learning rate, fine-tune and record the error every 10
+epochs on the other grasps of the default experiment's training split (its 80/20 split, seed
+0: the 12 test grasps are never used) and of each development world; prints the best (lr,
+epochs) by mean error over the worlds and the ks, which the ``finetune`` preset then holds.
 
 Run (one world per process, then merge):
   python benchmarks/fewshot.py --world sensor_capacitive --worlds out/heldout --part P.json
   python benchmarks/fewshot.py --merge P1.json P2.json P3.json \\
       --json benchmarks/results/fewshot.json --plot docs/images/fewshot.png
   python benchmarks/fewshot.py --table benchmarks/results/fewshot.json   # the docs table
-  python benchmarks/fewshot.py --choose out/default                       # the schedule
+  python benchmarks/fewshot.py --choose out/default --choose-dev out/dev/free \\
+      --choose-dev out/dev/fixed --choose-dev out/dev/shifted              # the schedule
 """
 
 from __future__ import annotations
@@ -565,22 +566,16 @@ def _weights_sha256() -> str:
     return hashlib.sha256((PRETRAINED_DIR / "model.safetensors").read_bytes()).hexdigest()
 
 
-def choose(dev: Path, lrs=(3e-4, 1e-3, 3e-3), ks=(3, 12), epochs: int = 60) -> dict:
-    """Fine-tuning schedule on development data (error every 10 epochs on the other grasps)."""
+def _choose_curves(ds, ids: list[str], pre, lrs, ks, epochs: int) -> dict:
+    """Validation MAE every 10 epochs of fine-tuning on the first k of ``ids`` (shuffled,
+    seed 0; nested), scored on the rest of ``ids``, per lr and k; and the MAE without."""
     import torch
 
     from gripstate.estimators.networks.estimator import network_arrays
     from gripstate.training.loop import FitState, SplitTensors, fit, make_augment
     from gripstate.training.train import prepare
 
-    torch.set_num_threads(1)  # tiny batches: more threads only contend
-    ds = load_dataset(dev)
-    pre = load_estimator("pretrained", ds.hand)
-    # only the default experiment's training grasps (the 80/20 split of `gripstate reproduce`,
-    # seed 0): its 12 test grasps are never looked at here
-    objects = ds.grasp_objects()
-    train_ids, test_ids = split_grasps(ds.grasp_ids, [objects[g] for g in ds.grasp_ids], 0.2, 0)
-    perm = list(np.random.default_rng(0).permutation(sorted(train_ids)))
+    perm = list(np.random.default_rng(0).permutation(sorted(ids)))
     val_ids = perm[max(ks):]  # the k labelled grasps are perm[:k], nested; never validation
     base = _finetune_config()
     curves = {}
@@ -600,17 +595,52 @@ def choose(dev: Path, lrs=(3e-4, 1e-3, 3e-3), ks=(3, 12), epochs: int = 60) -> d
             st = fit(est.model, opt, fit_t, val_t, cfg.train, FitState(), aug, gen)
             curves[f"lr={lr} k={k}"] = dict(zip(st.history["eval_epoch"],
                                                 st.history["val_mae_rad"], strict=True))
-            print(f"lr={lr} k={k}: {curves[f'lr={lr} k={k}']}", flush=True)
-    q0 = pre.predict(ds.batch(val_ids))
+            print(f"{ds.source}: lr={lr} k={k}: {curves[f'lr={lr} k={k}']}", flush=True)
     b = ds.batch(val_ids)
-    k0 = float(np.nanmean(M.abs_errors(q0, b.q, b.mask)))
-    best = min(((lr, e) for lr in lrs for e in range(10, epochs + 1, 10)),
-               key=lambda le: np.mean([curves[f"lr={le[0]} k={k}"][le[1]] for k in ks]))
-    return {"dev": str(dev), "validation_grasps": len(val_ids), "k0_mae_rad": k0,
-            "excluded_test_grasps": sorted(test_ids),
-            "pretrained": {"corpus_fingerprint": pretrained_provenance().get("corpus", {}).get(
-                "fingerprint"), "weights_sha256": _weights_sha256()},
-            "curves": curves, "best": {"lr": best[0], "epochs": best[1]}}
+    k0 = float(np.nanmean(M.abs_errors(pre.predict(b), b.q, b.mask)))
+    return {"validation_grasps": len(val_ids), "k0_mae_rad": k0, "curves": curves}
+
+
+def _best(curve_sets: list[dict], lrs, ks, epochs: int) -> tuple[float, int]:
+    """The (lr, epochs) of the lowest mean validation MAE over the sets and the ks."""
+    return min(((lr, e) for lr in lrs for e in range(10, epochs + 1, 10)),
+               key=lambda le: np.mean([c[f"lr={le[0]} k={k}"][le[1]] for c in curve_sets
+                                       for k in ks]))  # fmt: skip
+
+
+def choose(
+    dev: Path, lrs=(3e-4, 1e-3, 3e-3), ks=(3, 12), epochs: int = 60,
+    others: tuple[Path, ...] = (),
+) -> dict:
+    """Fine-tuning schedule on development data (error every 10 epochs on the other grasps):
+    the default world's training split (``dev``; its test grasps never used) and every grasp
+    of each further development world in ``others``, the best (lr, epochs) by the mean over
+    all of them and the ks."""
+    import torch
+
+    torch.set_num_threads(1)  # tiny batches: more threads only contend
+    ds = load_dataset(dev)
+    pre = load_estimator("pretrained", ds.hand)
+    # only the default experiment's training grasps (the 80/20 split of `gripstate reproduce`,
+    # seed 0): its 12 test grasps are never looked at here
+    objects = ds.grasp_objects()
+    train_ids, test_ids = split_grasps(ds.grasp_ids, [objects[g] for g in ds.grasp_ids], 0.2, 0)
+    main = _choose_curves(ds, train_ids, pre, lrs, ks, epochs)
+    other = {}
+    for path in others:
+        d = load_dataset(path)
+        other[path.name] = _choose_curves(d, list(d.grasp_ids), pre, lrs, ks, epochs)
+    best = _best([main["curves"], *(o["curves"] for o in other.values())], lrs, ks, epochs)
+    out = {"dev": str(dev), **main, "excluded_test_grasps": sorted(test_ids),
+           "pretrained": {"corpus_fingerprint": pretrained_provenance().get("corpus", {}).get(
+               "fingerprint"), "weights_sha256": _weights_sha256()},
+           "best": {"lr": best[0], "epochs": best[1]}}  # fmt: skip
+    if other:
+        alone = _best([main["curves"]], lrs, ks, epochs)
+        out["other_dev"] = {n: {"path": str(p), **o}
+                            for (n, o), p in zip(other.items(), others, strict=True)}
+        out["best_default_world_alone"] = {"lr": alone[0], "epochs": alone[1]}
+    return out
 
 
 def main() -> None:
@@ -649,6 +679,8 @@ def main() -> None:
     ap.add_argument("--docs", type=Path, help="with --table: write it between the markers "
                     "<!-- fewshot:begin --> and <!-- fewshot:end --> of this file")
     ap.add_argument("--choose", type=Path, help="development dataset: choose the schedule")
+    ap.add_argument("--choose-dev", type=Path, action="append", default=[],
+                    help="with --choose: a further development world (every grasp), pooled")
     ap.add_argument(
         "--choose-json", type=Path, default=Path("benchmarks/results/fewshot_choose.json")
     )
@@ -663,7 +695,7 @@ def main() -> None:
     elif args.table:
         print(table(args.table))
     elif args.choose:
-        res = choose(args.choose)
+        res = choose(args.choose, others=tuple(args.choose_dev))
         args.choose_json.parent.mkdir(parents=True, exist_ok=True)
         args.choose_json.write_text(json.dumps({**res, "versions": versions()}, indent=1) + "\n")
         print(res["best"])

@@ -1135,11 +1135,15 @@ def fewshot_choose(res: dict[str, Any]) -> str:
     best = res["best"]
     ks = sorted({int(k.split("k=")[1]) for k in res["curves"]})
     lrs = sorted({float(k.split()[0].split("=")[1]) for k in res["curves"]})
-    mean = sum(res["curves"][f"lr={best['lr']} k={k}"][str(best["epochs"])] for k in ks) / len(ks)
-    return (
-        "on the default simulated world (a development world), "
-        f"fine-tuning on k = {' and '.join(map(str, ks))} labelled grasps with learning rates "
-        f"{', '.join(f'{x:g}' for x in lrs)}, scored every 10 epochs on "
+    other = res.get("other_dev") or {}
+    sets = [res, *other.values()]
+
+    def mean(pick: dict[str, Any], which: list[dict[str, Any]]) -> float:
+        vals = [c["curves"][f"lr={pick['lr']} k={k}"][str(pick["epochs"])] for c in which
+                for k in ks]  # fmt: skip
+        return sum(vals) / len(vals)
+
+    where = (
         f"{res['validation_grasps']} other grasps"
         + (
             f" of its training split (its {len(res['excluded_test_grasps'])} test grasps "
@@ -1147,10 +1151,28 @@ def fewshot_choose(res: dict[str, Any]) -> str:
             if "excluded_test_grasps" in res
             else ""
         )
-        + f": lr {best['lr']:g} for {best['epochs']} "
-        f"epochs is best (mean validation MAE {mean:.3f} rad; the network without fine-tuning "
-        f"{res['k0_mae_rad']:.3f} rad)"
     )
+    if other:
+        where += ", and on every development world, pooled (" + ", ".join(
+            f"{n}: {o['validation_grasps']} other grasps" for n, o in other.items()
+        ) + ")"
+    k0 = sum(c["k0_mae_rad"] for c in sets) / len(sets)
+    text = (
+        "on the default simulated world (a development world), "
+        f"fine-tuning on k = {' and '.join(map(str, ks))} labelled grasps with learning rates "
+        f"{', '.join(f'{x:g}' for x in lrs)}, scored every 10 epochs on {where}"
+        f": lr {best['lr']:g} for {best['epochs']} "
+        f"epochs is best (mean validation MAE {mean(best, sets):.3f} rad; the network without "
+        f"fine-tuning {k0:.3f} rad)"
+    )
+    alone = res.get("best_default_world_alone")
+    if alone:
+        text += (
+            f"; on the default world alone lr {alone['lr']:g} for {alone['epochs']} epochs "
+            f"({mean(alone, [res]):.3f} rad there, against {mean(best, [res]):.3f} for the "
+            "pooled choice)"
+        )
+    return text
 
 
 def calibration_dev(res: dict[str, Any]) -> str:

@@ -251,3 +251,39 @@ def test_export_of_a_run_without_a_recorded_rate_asks_for_it(tiny_runs, tmp_path
     assert r.exit_code == 0, r.output
     meta = {p.key: p.value for p in onnx.load(str(tmp_path / "m.onnx")).metadata_props}
     assert meta["sample_rate_hz"] == "100.0"
+
+
+def test_exported_q_std_is_the_calibrated_std_of_the_stream(tiny_data, tiny_runs, tmp_path):
+    # the graph's q_std must be what predict_with_std / stream().last_std give: the calibrated
+    # source times its per-joint scale, not the raw total variance; with a tail shape the
+    # metadata says how wide the intervals are
+    import onnxruntime as ort
+
+    from gripstate.estimators.networks import load_run
+    from gripstate.estimators.networks.export import export_onnx
+    from gripstate.estimators.networks.uncertainty import Calibration
+
+    ds, _ = tiny_data
+    est = load_run(tiny_runs["gru2-uncertainty"])
+    for source in ("head", "spread", "total"):
+        scale = np.linspace(0.5, 2.0, 9).reshape(3, 3)
+        est.calibration = Calibration(source, scale, nu=5.0)
+        path = export_onnx(est, tmp_path / f"{source}.onnx", sample_rate_hz=50.0)
+        sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+        meta = sess.get_modelmeta().custom_metadata_map
+        info = json.loads(meta["q_std"])
+        assert info["source"] == source and info["calibrated"] and info["nu"] == 5.0
+        k = info["interval_half_width_in_std"]
+        assert k["0.6827"] < 1.0 and k["0.95"] / k["0.6827"] > 1.96  # heavier tails
+        state = json.loads(meta["state"])
+        feed = {s["input"]: np.zeros(s["shape"], np.float32) for s in state}
+        names = ["q_std"] + [s["output"] for s in state]
+        b = ds.batch(ds.grasp_ids[:1])
+        stream = est.stream()
+        for t in range(0, int(b.lengths[0]), 7):
+            feed["g"], feed["c"] = b.g[0, t].astype(np.float32), b.c[0, t].astype(np.float32)
+            res = sess.run(names, feed)
+            for s, v in zip(state, res[1:], strict=True):
+                feed[s["input"]] = v
+            stream.step(b.g[0, t], b.c[0, t])
+            np.testing.assert_allclose(res[0], stream.last_std, rtol=1e-4, atol=1e-6)

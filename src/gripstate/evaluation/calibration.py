@@ -27,8 +27,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.stats import norm
-from scipy.stats import t as student_t
+
+from gripstate.estimators.networks.uncertainty import interval_half_width
 
 __all__ = [
     "LEVELS",
@@ -53,13 +53,9 @@ LEVELS = (0.6827, 0.95)
 
 def z_of(level: float | np.ndarray, nu: float | None = None) -> np.ndarray:
     """Half-width in stds of the central interval of probability ``level``: Gaussian, or a
-    Student-t with ``nu`` > 2 degrees of freedom scaled to the same standard deviation."""
-    p = 0.5 + 0.5 * np.asarray(level, dtype=np.float64)
-    if nu is None:
-        return norm.ppf(p)
-    if not nu > 2:
-        raise ValueError(f"nu {nu}: expected more than 2 degrees of freedom (a finite std)")
-    return student_t.ppf(p, nu) * np.sqrt((nu - 2.0) / nu)
+    Student-t with ``nu`` > 2 degrees of freedom scaled to the same standard deviation
+    (:func:`gripstate.estimators.networks.uncertainty.interval_half_width`)."""
+    return interval_half_width(level, nu)
 
 
 def standardised_errors(q: np.ndarray, qhat: np.ndarray, std: np.ndarray) -> np.ndarray:

@@ -327,10 +327,11 @@ def _finetune() -> RunConfig:
     # Fine-tuning a pretrained network on a few labelled grasps (gripstate train --init):
     # the network comes from the initial run; this is the schedule. Its learning rate and
     # epochs were chosen on validation data by `python benchmarks/fewshot.py --choose
-    # out/default` (the default world, a development world, never a held-out one; k = 3 and 12
-    # labelled grasps, lr 3e-4 / 1e-3 / 3e-3, scored every 10 epochs on 36 other grasps of
-    # the default experiment's training split, its test grasps never used:
-    # benchmarks/results/fewshot_choose.json, which a test holds this preset to). No
+    # out/default --choose-dev ...` (the default world and the three development worlds,
+    # never a held-out one; k = 3 and 12 labelled grasps, lr 3e-4 / 1e-3 / 3e-3, scored every
+    # 10 epochs on the other grasps of the default experiment's training split, its test
+    # grasps never used, and of each development world; the default world alone picks the
+    # same: benchmarks/results/fewshot_choose.json, which a test holds this preset to). No
     # validation split: with 3..48 grasps a held-back grasp is worth more as training data, so
     # the number of epochs is fixed, and the std keeps the initial network's calibration.
     return RunConfig(

@@ -20,7 +20,9 @@ input               shape      meaning
 ==================  =========  ==========================================================
 
 Outputs: ``q (F, J)`` rad, inside the hand's joint limits; ``clamped (F, J)`` bool, where the
-network's estimate was outside them; ``q_std (F, J)`` rad with an uncertainty head; and every
+network's estimate was outside them; ``q_std (F, J)`` rad with an uncertainty head (the std
+``predict_with_std`` gives: its calibrated source and scale; the metadata's ``q_std`` says
+which, and how many stds wide the 68 % and 95 % intervals are); and every
 state input's successor (``started_out``, ``g_prev_out``, ``cmax_out``, ``peak_out``,
 ``h_out_L``, ``c_out_L``), to be fed back at the next sample. A new grasp starts from all-zero
 state (the metadata lists the state pairs and their shapes). All tensors are float32.
@@ -273,12 +275,21 @@ def onnx_model(est: Any, sample_rate_hz: float | None = None, opset: int = OPSET
     hi = gr.const(np.asarray(hand.upper_rad()), "upper_rad")
     gr.op("Min", gr.op("Max", raw, lo), hi, out="q")
     gr.op("Or", gr.op("Less", raw, lo), gr.op("Greater", raw, hi), out="clamped")
-    if logvar is not None:
-        mean_var = gr.mean0(gr.op("Exp", logvar))
-        dev = gr.op("Sub", y, mu)
-        spread = gr.mean0(gr.op("Mul", dev, dev))
-        std = gr.op("Mul", gr.op("Sqrt", gr.op("Add", mean_var, spread)), y_std)
-        gr.op("Reshape", std, fj, out="q_std")
+    if logvar is not None:  # q_std: the std predict_with_std gives (its source, calibrated)
+        src = est.std_source
+        cal = est.calibration
+        if src == "constant":  # one std per joint, rad: the calibration's scale
+            gr.op("Identity", gr.const(np.asarray(cal.scale), "std_constant"), out="q_std")
+        else:
+            head = gr.mean0(gr.op("Exp", logvar))  # (B, O) normalised variances
+            dev = gr.op("Sub", y, mu)
+            spread = gr.mean0(gr.op("Mul", dev, dev))
+            var = {"head": head, "spread": spread}.get(src) or gr.op("Add", head, spread)
+            std = gr.op("Reshape", gr.op("Mul", gr.op("Sqrt", var), y_std), fj)  # (F, J) rad
+            if cal is None:
+                gr.op("Identity", std, out="q_std")
+            else:
+                gr.op("Mul", std, gr.const(np.asarray(cal.scale), "std_scale"), out="q_std")
 
     f32 = TensorProto.FLOAT
     spec = state_spec(est)
@@ -312,6 +323,25 @@ def onnx_model(est: Any, sample_rate_hz: float | None = None, opset: int = OPSET
     return model
 
 
+def _std_meta(est: Any) -> dict[str, Any] | None:
+    """What ``q_std`` is: its source, whether calibrated, and the intervals' tail shape with
+    the half-widths of the 68 % and 95 % intervals in stds (None without ``q_std``)."""
+    if not getattr(est.config, "uncertainty", False):
+        return None
+    from .uncertainty import interval_half_width
+
+    cal = est.calibration
+    nu = None if cal is None else cal.nu
+    return {
+        "source": est.std_source,
+        "calibrated": cal is not None,
+        "nu": nu,  # Student-t degrees of freedom of the errors; null: Gaussian
+        "interval_half_width_in_std": {
+            f"{p:g}": float(interval_half_width(p, nu)) for p in (0.6827, 0.95)
+        },
+    }
+
+
 def _metadata(est: Any, spec: list[dict], rate: float | None, opset: int) -> dict[str, str]:
     hand = est.hand
     training = est.info.get("training") or {}
@@ -331,6 +361,7 @@ def _metadata(est: Any, spec: list[dict], rate: float | None, opset: int) -> dic
         "units": j({"g": "counts", "c": "normalised [0, 1]", "q": "rad", "q_std": "rad"}),
         "joint_limits_rad": j({"lower": hand.lower_rad(), "upper": hand.upper_rad()}),
         "clamp": "q is the network's estimate clipped to [lower, upper]; clamped marks where",
+        "q_std": j(_std_meta(est)),
         "state": j(spec),
         "sample_rate_hz": "unknown" if rate is None else str(float(rate)),
         "gripstate_version": versions(("gripstate",))["gripstate"],

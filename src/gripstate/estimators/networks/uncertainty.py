@@ -15,7 +15,7 @@ joint ``(F, J)``, fitted on validation grasps so that the nominal intervals cove
 claim (:func:`gripstate.evaluation.calibration.fit_std_scale`). Calibrated std =
 scale * raw std (for ``"constant"``: scale, rad). It may also name the errors' tail shape,
 ``nu``: the degrees of freedom of a Student-t of that std (None: Gaussian), which sets how
-wide the 68 % and 95 % intervals are in stds (:func:`gripstate.evaluation.calibration.z_of`).
+wide the 68 % and 95 % intervals are in stds (:func:`interval_half_width`).
 
 Shapes: B network rows, T samples, O outputs; K ensemble members.
 """
@@ -32,6 +32,7 @@ import torch
 
 __all__ = [
     "SOURCES",
+    "interval_half_width",
     "CALIBRATION_FILE",
     "Calibration",
     "available_sources",
@@ -41,6 +42,21 @@ __all__ = [
 
 SOURCES = ("head", "spread", "total", "constant")
 CALIBRATION_FILE = "calibration.json"
+
+
+def interval_half_width(level: float | np.ndarray, nu: float | None = None) -> np.ndarray:
+    """Half-width in stds of the central interval of probability ``level``: the Gaussian's
+    ``Phi^-1((1 + p) / 2)``, or with ``nu`` > 2 a Student-t's of the same standard deviation,
+    ``t_nu^-1((1 + p) / 2) * sqrt((nu - 2) / nu)`` (:attr:`Calibration.nu`)."""
+    from scipy.stats import norm
+    from scipy.stats import t as student_t
+
+    p = 0.5 + 0.5 * np.asarray(level, dtype=np.float64)
+    if nu is None:
+        return norm.ppf(p)
+    if not nu > 2:
+        raise ValueError(f"nu {nu}: expected more than 2 degrees of freedom (a finite std)")
+    return student_t.ppf(p, nu) * np.sqrt((nu - 2.0) / nu)
 
 
 def available_sources(uncertainty: bool, ensemble: int) -> tuple[str, ...]:

@@ -643,6 +643,58 @@ def choose(
     return out
 
 
+def choose_std(choose_json: Path, ks=(3, 12)) -> dict:
+    """The fine-tuned networks' std inflation, on the development data ``--choose`` used: on
+    each set, fine-tune on its first k grasps (the same shuffle and nesting as ``choose``) with
+    the chosen schedule and no inflation, predict the other grasps with the std the network
+    keeps (the initial calibration), and fit one factor on that std, pooled over the sets, the
+    ks and the joints (:func:`gripstate.evaluation.calibration.fit_std_scale` with the
+    calibration's tail shape)."""
+    from gripstate.evaluation.calibration import coverage, fit_std_scale
+
+    doc = json.loads(choose_json.read_text())
+    best = doc["best"]
+    default = load_dataset(Path(doc["dev"]))
+    pre = load_estimator("pretrained", default.hand)
+    nu = None if pre.calibration is None else pre.calibration.nu
+    objects = default.grasp_objects()
+    train_ids, _ = split_grasps(default.grasp_ids, [objects[g] for g in default.grasp_ids],
+                                0.2, 0)  # fmt: skip
+    sets = [(default, train_ids)]
+    for o in (doc.get("other_dev") or {}).values():
+        d = load_dataset(Path(o["path"]))
+        sets.append((d, list(d.grasp_ids)))
+    cfg = dataclasses.replace(_finetune_config(), network=pre.config).replace(
+        epochs=best["epochs"], lr=best["lr"], std_inflation=1.0)
+    truth, qs, stds = [], [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        for i, (ds, ids) in enumerate(sets):
+            perm = list(np.random.default_rng(0).permutation(sorted(ids)))
+            b = ds.batch(perm[max(ks):])
+            for k in ks:
+                run = Path(tmp) / f"s{i}_{k}"
+                train(ds, cfg, run, train_grasps=perm[:k], progress=False, init=pre,
+                      calibrate_std=False)  # fmt: skip
+                q, std = load_run(run, ds.hand).predict_with_std(b)
+                F, J = q.shape[2:]
+                truth.append(np.where(b.mask, b.q, np.nan).reshape(1, -1, F, J))
+                qs.append(q.reshape(1, -1, F, J))
+                stds.append(std.reshape(1, -1, F, J))
+                print(f"{ds.source} k={k}: coverage "
+                      f"{coverage(truth[-1], qs[-1], stds[-1], nu=nu)['pooled']}", flush=True)
+    t, q, sd = (np.concatenate(a, axis=1) for a in (truth, qs, stds))
+    factor = float(fit_std_scale(t, q, sd, per_joint=False, nu=nu)[0, 0])
+    return {
+        "factor": round(factor, 3),
+        "fitted_on": [str(ds.source) for ds, _ in sets],
+        "ks": list(ks),
+        "schedule": best,
+        "nu": nu,
+        "coverage_before": coverage(t, q, sd, nu=nu)["pooled"],
+        "coverage_after": coverage(t, q, sd * round(factor, 3), nu=nu)["pooled"],
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--world", help="one held-out world's name")
@@ -679,6 +731,9 @@ def main() -> None:
     ap.add_argument("--docs", type=Path, help="with --table: write it between the markers "
                     "<!-- fewshot:begin --> and <!-- fewshot:end --> of this file")
     ap.add_argument("--choose", type=Path, help="development dataset: choose the schedule")
+    ap.add_argument("--choose-std", action="store_true",
+                    help="with --choose-json: fit the fine-tuned std's inflation on the same "
+                    "development data, with the chosen schedule, into that file")
     ap.add_argument("--choose-dev", type=Path, action="append", default=[],
                     help="with --choose: a further development world (every grasp), pooled")
     ap.add_argument(
@@ -694,6 +749,13 @@ def main() -> None:
         print(f"wrote the table into {args.docs}")
     elif args.table:
         print(table(args.table))
+    elif args.choose_std:
+        doc = json.loads(args.choose_json.read_text())
+        doc["std_inflation"] = choose_std(args.choose_json)
+        from gripstate.dataset.io import atomic_write_text
+
+        atomic_write_text(args.choose_json, json.dumps(doc, indent=1) + "\n")
+        print(doc["std_inflation"])
     elif args.choose:
         res = choose(args.choose, others=tuple(args.choose_dev))
         args.choose_json.parent.mkdir(parents=True, exist_ok=True)

@@ -1172,6 +1172,16 @@ def fewshot_choose(res: dict[str, Any]) -> str:
             f"({mean(alone, [res]):.3f} rad there, against {mean(best, [res]):.3f} for the "
             "pooled choice)"
         )
+    infl = res.get("std_inflation")
+    if infl:
+        b, a = infl["coverage_before"], infl["coverage_after"]
+        text += (
+            f"; fine-tuned so on k = {' and '.join(map(str, infl['ks']))} grasps of the same "
+            f"sets, the std kept from the shipped calibration covered {100 * b[0]:.1f} % and "
+            f"{100 * b[1]:.1f} % of the other grasps' angles at 68 % and 95 %, and the factor "
+            f"{infl['factor']:g} on it (the preset's `std_inflation`, `fewshot.py --choose-std`) "
+            f"brings that to {100 * a[0]:.1f} % and {100 * a[1]:.1f} %"
+        )
     return text
 
 

@@ -105,6 +105,11 @@ def test_the_finetune_preset_holds_the_schedule_chosen_on_validation():
     chosen = json.loads((ROOT / "benchmarks/results/fewshot_choose.json").read_text())["best"]
     tr = preset("finetune").train
     assert (tr.lr, tr.epochs) == (chosen["lr"], chosen["epochs"])
+    # and the std inflation fitted with that schedule on the same development data
+    doc = json.loads((ROOT / "benchmarks/results/fewshot_choose.json").read_text())
+    infl = doc["std_inflation"]
+    assert infl["schedule"] == chosen and tr.std_inflation == infl["factor"]
+    assert abs(infl["coverage_after"][0] - 0.6827) < abs(infl["coverage_before"][0] - 0.6827)
 
 
 @pytest.mark.parametrize(

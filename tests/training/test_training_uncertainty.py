@@ -150,6 +150,15 @@ def test_fine_tuning_starts_from_the_initial_weights_and_keeps_its_normalisation
     assert ft.calibration is not None  # no validation grasps: the initial calibration stays
     np.testing.assert_allclose(ft.calibration.scale, init.calibration.scale)
     assert not np.allclose(ft.predict(new.batch()), init.predict(new.batch()), equal_nan=True)
+    # with std_inflation the kept calibration is widened by the factor, and says so
+    wide = train(new, _cfg(epochs=1, val_fraction=0.0, std_inflation=1.5), tmp_path / "w",
+                 progress=False, init=init)  # fmt: skip
+    wt = load_run(wide, new.hand)
+    np.testing.assert_allclose(wt.calibration.scale, 1.5 * init.calibration.scale)
+    assert wt.calibration.info["fine_tuned"] == {"std_inflation": 1.5}
+    assert wt.calibration.source == init.calibration.source
+    with pytest.raises(ValueError, match="std_inflation"):
+        TrainConfig(std_inflation=0.0)
     cfg_other = _cfg(net=NetworkConfig(layout="finger", hidden=8, head=()))
     with pytest.raises(ValueError, match="fine-tuning keeps the initial network"):
         train(new, cfg_other, tmp_path / "bad", progress=False, init=init)

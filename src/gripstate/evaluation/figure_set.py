@@ -53,7 +53,8 @@ FIGURES: dict[str, tuple[str, str]] = {
 RELIABILITY_FIGURE = (
     "reliability.png",
     "Reliability of the predicted standard deviations: observed coverage of the central "
-    "Gaussian intervals qhat +- z std against their nominal probability, pooled over joints "
+    "intervals qhat +- z std (Gaussian, or the Student-t of the estimator's calibrated tail "
+    "shape) against their nominal probability, pooled over joints "
     "and evaluated grasps (every seed); the dashed diagonal is a calibrated std, the band "
     "+-5 points",
 )

@@ -138,7 +138,9 @@ class ContactSource(Protocol):
 
 
 class Sink(Protocol):
-    """Where sample records go (see the module docstring)."""
+    """Where sample records go (see the module docstring). A sink that writes the record as
+    one JSON line may also have ``write_line(line)``: the loop then serialises each sample
+    once (``json.dumps(record) + "\\n"``) for all such sinks and calls that instead."""
 
     def write(self, record: dict[str, Any]) -> None: ...
 

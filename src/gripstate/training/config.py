@@ -66,6 +66,10 @@ class TrainConfig:
             time step (OpenMP barriers), so two threads collapse beside other jobs while one
             barely slows down (measured by ``benchmarks/bench_train_threads.py``, see
             docs/networks.md). ``--threads N`` overrides.
+        std_inflation: fine-tuning without validation grasps keeps the initial network's
+            calibrated std, times this factor (a network fitted to a few grasps is surer of
+            itself than its errors on the next grasps warrant); 1 = as calibrated. The
+            ``finetune`` preset's is fitted on development data (``fewshot.py --choose-std``).
         precision: ``"float32"``, or ``"bfloat16"``: the training forward and backward run
             under bfloat16 autocast (weights, optimiser and inference stay float32); faster for
             the equal-finger network on a CPU with AVX-512 BF16 / AMX (measured by
@@ -90,6 +94,7 @@ class TrainConfig:
     device: str = "auto"
     threads: int = 0
     precision: str = "float32"
+    std_inflation: float = 1.0
 
     def __post_init__(self) -> None:
         def positive_int(name: str, allow_zero: bool = False) -> None:
@@ -114,6 +119,10 @@ class TrainConfig:
             )
         if not self.lr > 0:
             raise ValueError(f"train.lr: expected a positive learning rate, got {self.lr}")
+        if not self.std_inflation > 0:
+            raise ValueError(
+                f"train.std_inflation: expected a positive factor, got {self.std_inflation}"
+            )
         for name in ("weight_decay", "grad_clip", "contact_noise"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"train.{name}: expected >= 0, got {getattr(self, name)}")
@@ -333,7 +342,8 @@ def _finetune() -> RunConfig:
     # grasps never used, and of each development world; the default world alone picks the
     # same: benchmarks/results/fewshot_choose.json, which a test holds this preset to). No
     # validation split: with 3..48 grasps a held-back grasp is worth more as training data, so
-    # the number of epochs is fixed, and the std keeps the initial network's calibration.
+    # the number of epochs is fixed, and the std keeps the initial network's calibration,
+    # widened by std_inflation.
     return RunConfig(
         name="finetuned",
         network=_pretrained(None).network,  # the shipped network (pretrained-plain)
@@ -349,6 +359,10 @@ def _finetune() -> RunConfig:
             grad_clip=1.0,
             contact_noise=0.02,
             sensor_dropout=0.03,
+            # fitted with this schedule on the same development data (`fewshot.py
+            # --choose-std`; fewshot_choose.json, which a test holds this to): fine-tuned on 3
+            # or 12 grasps, the kept std's intervals covered too little there
+            std_inflation=1.429,
         ),
     )
 

@@ -35,6 +35,7 @@ from gripstate.estimators.networks.run import (
     save_tensors,
     write_json,
 )
+from gripstate.estimators.networks.uncertainty import Calibration
 from gripstate.training.config import AUTO_THREADS, RunConfig
 from gripstate.training.loop import (
     FitState,
@@ -115,6 +116,12 @@ def prepare(
         norm = init.norm
         est = NetworkEstimator(init.config, hand, copy.deepcopy(init.model), norm)
         est.calibration = init.calibration
+        if init.calibration is not None and cfg.std_inflation != 1.0:
+            cal = init.calibration  # kept (no validation grasps), widened by the factor
+            est.calibration = Calibration(
+                cal.source, cal.scale * cfg.std_inflation,
+                {**cal.info, "fine_tuned": {"std_inflation": cfg.std_inflation}}, cal.nu,
+            )  # fmt: skip
     est.name, est.kind = config.name, config.kind
     fit_t = SplitTensors.build(
         norm.x(x), (y - norm.y_mean) / norm.y_std, norm.y_std, device, cfg.buckets

@@ -359,6 +359,20 @@ def carry_parts(world: dict, old: dict, source: str) -> list[str]:
                          "order, so its rows cannot be paired")
     keys = [k for k in old["scores"] if k not in world["scores"]
             and (k.split(" k=")[0] in PAPER or k.startswith("scratch"))]
+    mine, theirs = (world.get("pretrained") or {}), (old.get("pretrained") or {})
+    if any(k.startswith("scratch") for k in keys) and mine.get("network") and (
+        theirs.get("network") and theirs["network"] != mine["network"]
+    ):
+        raise SystemExit(f"--carry-parts {source}: its from-scratch rows trained another "
+                         "network's config than this run's shipped network")
+    for family, field in (("scratch", "scratch_epochs"), ("paper", "paper_epochs")):
+        def is_family(k: str, family: str = family) -> bool:
+            return k.startswith("scratch") if family == "scratch" else k.split(" k=")[0] in PAPER
+
+        mixed = any(is_family(k) for k in keys) and any(is_family(k) for k in world["scores"])
+        if mixed and world.get(field) != old.get(field):
+            raise SystemExit(f"--carry-parts {source}: {family} rows of {old.get(field)} epochs "
+                             f"beside this run's of {world.get(field)}: one header cannot say both")
     for k in keys:
         world["scores"][k] = old["scores"][k]
         world["fold_means"][k] = old["fold_means"][k]
@@ -626,6 +640,9 @@ def choose(
     objects = ds.grasp_objects()
     train_ids, test_ids = split_grasps(ds.grasp_ids, [objects[g] for g in ds.grasp_ids], 0.2, 0)
     main = _choose_curves(ds, train_ids, pre, lrs, ks, epochs)
+    names = [p.name for p in others]
+    if len(set(names)) != len(names) or "default" in names:
+        raise SystemExit(f"--choose-dev: folder names must differ, got {names}")
     other = {}
     for path in others:
         d = load_dataset(path)

@@ -1180,7 +1180,8 @@ def fewshot_choose(res: dict[str, Any]) -> str:
             f"sets, the std kept from the shipped calibration covered {100 * b[0]:.1f} % and "
             f"{100 * b[1]:.1f} % of the other grasps' angles at 68 % and 95 %, and the factor "
             f"{infl['factor']:g} on it (the preset's `std_inflation`, `fewshot.py --choose-std`) "
-            f"brings that to {100 * a[0]:.1f} % and {100 * a[1]:.1f} %"
+            f"brings that to {100 * a[0]:.1f} % and {100 * a[1]:.1f} % on the same grasps it "
+            "was fitted on"
         )
     return text
 

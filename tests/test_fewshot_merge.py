@@ -232,3 +232,19 @@ def test_carried_scratch_rows_say_whose_config_they_trained():
     assert "another network's config (residual = 'analytical')" in other
     old = fs._scratch_origin({"pretrained": {"corpus_fingerprint": "old"}}, shipped)
     assert "previous network's shape" in old
+
+
+def test_carry_parts_refuses_another_networks_scratch_rows_and_mixed_epochs():
+    fs = _fewshot()
+    ana = [3.0, 2.0, 4.0, 1.0]
+    new = _part("w", ana, **{"pretrained k=12": [1.0] * 4})
+    new["pretrained"] = {"network": {"residual": None}}
+    old = _part("w", ana, **{"scratch k=12": [1.2] * 4})
+    old["pretrained"] = {"network": {"residual": "analytical"}}
+    with pytest.raises(SystemExit, match="another network's config"):
+        fs.carry_parts(new, old, "old/w.json")
+    mixed = _part("w", ana, **{"pretrained k=12": [1.0] * 4, "scratch k=3": [1.0] * 4})
+    longer = _part("w", ana, **{"scratch k=12": [1.2] * 4})
+    longer["scratch_epochs"] = 100
+    with pytest.raises(SystemExit, match="one header cannot say both"):
+        fs.carry_parts(mixed, longer, "old/w.json")

@@ -157,6 +157,11 @@ def test_fine_tuning_starts_from_the_initial_weights_and_keeps_its_normalisation
     np.testing.assert_allclose(wt.calibration.scale, 1.5 * init.calibration.scale)
     assert wt.calibration.info["fine_tuned"] == {"std_inflation": 1.5}
     assert wt.calibration.source == init.calibration.source
+    # fine-tuning that fine-tuned network again widens the calibrated scale, not 1.5 times it
+    again = train(new, _cfg(epochs=1, val_fraction=0.0, std_inflation=2.0), tmp_path / "w2",
+                  progress=False, init=wt)  # fmt: skip
+    np.testing.assert_allclose(load_run(again, new.hand).calibration.scale,
+                               2.0 * init.calibration.scale)  # fmt: skip
     with pytest.raises(ValueError, match="std_inflation"):
         TrainConfig(std_inflation=0.0)
     cfg_other = _cfg(net=NetworkConfig(layout="finger", hidden=8, head=()))

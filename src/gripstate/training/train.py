@@ -117,9 +117,12 @@ def prepare(
         est = NetworkEstimator(init.config, hand, copy.deepcopy(init.model), norm)
         est.calibration = init.calibration
         if init.calibration is not None and cfg.std_inflation != 1.0:
-            cal = init.calibration  # kept (no validation grasps), widened by the factor
+            # kept (no validation grasps), widened by the factor: from the calibrated scale,
+            # not from an earlier fine-tuning's widened one (the factors do not compound)
+            cal = init.calibration
+            before = float((cal.info.get("fine_tuned") or {}).get("std_inflation", 1.0))
             est.calibration = Calibration(
-                cal.source, cal.scale * cfg.std_inflation,
+                cal.source, cal.scale / before * cfg.std_inflation,
                 {**cal.info, "fine_tuned": {"std_inflation": cfg.std_inflation}}, cal.nu,
             )  # fmt: skip
     est.name, est.kind = config.name, config.kind
@@ -324,18 +327,20 @@ def train(
         if bar:
             bar.close()
     if calibrate_std and split["validation"]:
-        _calibrate_run(out, dataset, split["validation"])
+        # a fine-tuned network whose initial calibration had a tail shape refits one too
+        shape = init is not None and getattr(init.calibration, "nu", None) is not None
+        _calibrate_run(out, dataset, split["validation"], shape=shape)
     return out
 
 
-def _calibrate_run(out: Path, dataset: Dataset, val_ids: list[str]) -> None:
+def _calibrate_run(out: Path, dataset: Dataset, val_ids: list[str], shape: bool = False) -> None:
     """Fit the std on the validation grasps with the best weights; write calibration.json."""
     from gripstate.estimators.networks.run import load_run
     from gripstate.training.calibrate import calibrate
 
     est = load_run(out)
     try:
-        cal = calibrate(est, dataset, val_ids)
+        cal = calibrate(est, dataset, val_ids, shape=shape)
     except ValueError:
         return  # no ground truth in the validation grasps: nothing to fit
     write_json(out / CALIBRATION_FILE, cal.to_dict())

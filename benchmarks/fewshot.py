@@ -580,6 +580,20 @@ def _weights_sha256() -> str:
     return hashlib.sha256((PRETRAINED_DIR / "model.safetensors").read_bytes()).hexdigest()
 
 
+def _default_training_split(ds) -> tuple[list[str], list[str]]:
+    """The default experiment's 80/20 split (`gripstate reproduce`'s, seed 0): (training
+    grasps, test grasps). The schedule and the std inflation only ever look at the first."""
+    objects = ds.grasp_objects()
+    return split_grasps(ds.grasp_ids, [objects[g] for g in ds.grasp_ids], 0.2, 0)
+
+
+def _nested(ids: list[str], ks) -> tuple[list[str], list[str]]:
+    """``ids`` shuffled (seed 0), so that the k labelled grasps are its first k (nested), and
+    the validation grasps: every grasp after the largest k, never labelled."""
+    perm = list(np.random.default_rng(0).permutation(sorted(ids)))
+    return perm, perm[max(ks):]
+
+
 def _choose_curves(ds, ids: list[str], pre, lrs, ks, epochs: int) -> dict:
     """Validation MAE every 10 epochs of fine-tuning on the first k of ``ids`` (shuffled,
     seed 0; nested), scored on the rest of ``ids``, per lr and k; and the MAE without."""
@@ -589,8 +603,7 @@ def _choose_curves(ds, ids: list[str], pre, lrs, ks, epochs: int) -> dict:
     from gripstate.training.loop import FitState, SplitTensors, fit, make_augment
     from gripstate.training.train import prepare
 
-    perm = list(np.random.default_rng(0).permutation(sorted(ids)))
-    val_ids = perm[max(ks):]  # the k labelled grasps are perm[:k], nested; never validation
+    perm, val_ids = _nested(ids, ks)
     base = _finetune_config()
     curves = {}
     for lr in lrs:
@@ -635,10 +648,7 @@ def choose(
     torch.set_num_threads(1)  # tiny batches: more threads only contend
     ds = load_dataset(dev)
     pre = load_estimator("pretrained", ds.hand)
-    # only the default experiment's training grasps (the 80/20 split of `gripstate reproduce`,
-    # seed 0): its 12 test grasps are never looked at here
-    objects = ds.grasp_objects()
-    train_ids, test_ids = split_grasps(ds.grasp_ids, [objects[g] for g in ds.grasp_ids], 0.2, 0)
+    train_ids, test_ids = _default_training_split(ds)  # its test grasps never looked at
     main = _choose_curves(ds, train_ids, pre, lrs, ks, epochs)
     names = [p.name for p in others]
     if len(set(names)) != len(names) or "default" in names:
@@ -674,10 +684,7 @@ def choose_std(choose_json: Path, ks=(3, 12)) -> dict:
     default = load_dataset(Path(doc["dev"]))
     pre = load_estimator("pretrained", default.hand)
     nu = None if pre.calibration is None else pre.calibration.nu
-    objects = default.grasp_objects()
-    train_ids, _ = split_grasps(default.grasp_ids, [objects[g] for g in default.grasp_ids],
-                                0.2, 0)  # fmt: skip
-    sets = [(default, train_ids)]
+    sets = [(default, _default_training_split(default)[0])]
     for o in (doc.get("other_dev") or {}).values():
         d = load_dataset(Path(o["path"]))
         sets.append((d, list(d.grasp_ids)))
@@ -686,8 +693,8 @@ def choose_std(choose_json: Path, ks=(3, 12)) -> dict:
     truth, qs, stds = [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         for i, (ds, ids) in enumerate(sets):
-            perm = list(np.random.default_rng(0).permutation(sorted(ids)))
-            b = ds.batch(perm[max(ks):])
+            perm, val_ids = _nested(ids, ks)
+            b = ds.batch(val_ids)
             for k in ks:
                 run = Path(tmp) / f"s{i}_{k}"
                 train(ds, cfg, run, train_grasps=perm[:k], progress=False, init=pre,

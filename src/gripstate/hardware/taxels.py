@@ -154,17 +154,15 @@ def parse_line(
     if not text or text.startswith("#"):
         return None
     parts = text.split(",")
+    expected = f"expected {n_values} comma-separated integers 0..{adc_max}"
     if len(parts) != n_values:
-        expected = f"expected {n_values} comma-separated integers 0..{adc_max}"
         raise TaxelError(f"{source}: {expected}, got {len(parts)} fields in {text[:80]!r}")
     try:
         ints = [int(p, 10) for p in parts]  # int() ignores the spaces around a field
     except ValueError:
-        expected = f"expected {n_values} comma-separated integers 0..{adc_max}"
         raise TaxelError(f"{source}: {expected}, got {text[:80]!r}") from None
     if min(ints) < 0 or max(ints) > adc_max:
         i = next(i for i, v in enumerate(ints) if not 0 <= v <= adc_max)
-        expected = f"expected {n_values} comma-separated integers 0..{adc_max}"
         raise TaxelError(f"{source}: {expected}; field {i + 1} is {ints[i]} in {text[:80]!r}")
     return np.array(ints, dtype=np.int64)
 

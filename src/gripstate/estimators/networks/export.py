@@ -281,10 +281,17 @@ def onnx_model(est: Any, sample_rate_hz: float | None = None, opset: int = OPSET
         if src == "constant":  # one std per joint, rad: the calibration's scale
             gr.op("Identity", gr.const(np.asarray(cal.scale), "std_constant"), out="q_std")
         else:
-            head = gr.mean0(gr.op("Exp", logvar))  # (B, O) normalised variances
-            dev = gr.op("Sub", y, mu)
-            spread = gr.mean0(gr.op("Mul", dev, dev))
-            var = {"head": head, "spread": spread}.get(src) or gr.op("Add", head, spread)
+            # (B, O) normalised variances: only the nodes the source needs
+            def head() -> str:
+                return gr.mean0(gr.op("Exp", logvar))
+
+            def spread() -> str:
+                dev = gr.op("Sub", y, mu)
+                return gr.mean0(gr.op("Mul", dev, dev))
+
+            var = {"head": head, "spread": spread}.get(
+                src, lambda: gr.op("Add", head(), spread())
+            )()
             std = gr.op("Reshape", gr.op("Mul", gr.op("Sqrt", var), y_std), fj)  # (F, J) rad
             if cal is None:
                 gr.op("Identity", std, out="q_std")

@@ -18,6 +18,13 @@ from gripstate.dataset.io import Dataset
 from gripstate.dataset.schema import GRASP
 
 
+def machine_free(argv: list[str]) -> list[str]:
+    """A command line for a file that ships in the package: every absolute path becomes its
+    last component (a data folder's name; the fingerprints recorded beside it identify the
+    data), so nothing in the wheel names the machine it was built on."""
+    return [Path(a).name if a.startswith("/") else a for a in argv]
+
+
 def join_corpora(folders: list[Path]) -> tuple[Dataset, list[Dataset]]:
     """The folders' grasps as one dataset, and each folder's own dataset.
 

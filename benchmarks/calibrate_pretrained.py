@@ -36,7 +36,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from _corpus import join_corpora, joined_ids
+from _corpus import join_corpora, joined_ids, machine_free
 
 from gripstate.dataset import split_grasps
 from gripstate.dataset.io import Dataset, atomic_write_text
@@ -112,7 +112,7 @@ def main() -> None:
             "fitted_on": "development worlds: "
             + ", ".join(f"{n} ({len(ids)} grasps)" for n, ids in sets.items()),
             "sets": {n: len(ids) for n, ids in sets.items()},
-            "generated_by": shlex.join(["python", *sys.argv]),
+            "generated_by": shlex.join(["python", *machine_free(sys.argv)]),
             "replaced": old.to_dict() if old is not None else None,
         }
         path = PRETRAINED_DIR / CALIBRATION_FILE

@@ -44,7 +44,7 @@ import sys
 import time
 from pathlib import Path
 
-from _corpus import join_corpora
+from _corpus import join_corpora, machine_free
 
 from gripstate.dataset.io import Dataset
 from gripstate.estimators.pretrained import CORPUS_FILE, PRETRAINED_DIR
@@ -136,6 +136,11 @@ def main() -> None:
     for name in SHIPPED:
         if (run / name).is_file():
             shutil.copyfile(run / name, PRETRAINED_DIR / name)
+    # the run records its data as given (absolute paths of this machine): the package names
+    # the corpus's parts instead, as corpus.json lists them; the fingerprint stays
+    shipped_config = json.loads((PRETRAINED_DIR / "config.json").read_text())
+    shipped_config["training"]["dataset"]["source"] = "+".join(p["path"] for p in provs)
+    (PRETRAINED_DIR / "config.json").write_text(json.dumps(shipped_config, indent=2) + "\n")
     # the split lists 1,000 ids: keep only what identifies it
     split = json.loads((run / "split.json").read_text())
     (PRETRAINED_DIR / "split.json").write_text(
@@ -169,7 +174,9 @@ def main() -> None:
             "threads": args.threads,
             # the command line as run (with --ship-only: the training run's, with --ship-only
             # in place of --ship, since that run trained with these same arguments)
-            "command": shlex.join(["python", "benchmarks/pretrain.py", *sys.argv[1:]]),
+            "command": shlex.join(
+                ["python", "benchmarks/pretrain.py", *machine_free(sys.argv[1:])]
+            ),
         },
         "versions": versions(),
     }

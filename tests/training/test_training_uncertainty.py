@@ -190,6 +190,34 @@ def test_the_shipped_network_is_the_one_the_residual_rule_chose():
     assert PRESETS["finetune"].network.to_dict() == cfg["network"]
 
 
+def test_the_shipped_files_name_no_path_of_the_machine_that_built_them():
+    # the run folder records its data as given (absolute paths of the build machine); the
+    # package names the corpus's parts and the development folders by name instead
+    # (benchmarks/pretrain.py and calibrate_pretrained.py write them so)
+    if not (PRETRAINED_DIR / "config.json").is_file():
+        pytest.skip("no pretrained network shipped in this checkout")
+
+    def strings(o):
+        if isinstance(o, dict):
+            for v in o.values():
+                yield from strings(v)
+        elif isinstance(o, list):
+            for v in o:
+                yield from strings(v)
+        elif isinstance(o, str):
+            yield o
+
+    for path in sorted(PRETRAINED_DIR.glob("*.json")):
+        for text in strings(json.loads(path.read_text())):
+            absolute = [t for t in text.replace("+", " ").split() if t.startswith(("/", "~"))]
+            assert not absolute, f"{path.name}: {text!r} names {absolute}"
+    corpus = json.loads((PRETRAINED_DIR / "corpus.json").read_text())
+    cfg = json.loads((PRETRAINED_DIR / "config.json").read_text())
+    names = [p["path"] for p in corpus["corpus"]["parts"]]
+    assert cfg["training"]["dataset"]["source"] == "+".join(names)
+    assert cfg["training"]["dataset"]["fingerprint"] == corpus["corpus"]["fingerprint"]
+
+
 def test_pretrained_resolves_by_name_or_says_what_is_missing(tmp_path, make_synthetic_dataset):
     with pytest.raises(ValueError, match="no pretrained network in"):
         load_pretrained(run_dir=tmp_path)

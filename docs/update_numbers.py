@@ -605,6 +605,26 @@ def training_summary(res: dict[str, Any]) -> str:
     )
 
 
+def lstm_kernel_summary(res: dict[str, Any]) -> str:
+    """benchmarks/bench_lstm_kernel.py's JSON: one training step of each paper network's LSTM
+    layer, torch (oneDNN's fused RNN), torch without oneDNN and a hand-written LSTM."""
+    parts = []
+    for name, r in res["models"].items():
+        med, ratio = r["median_seconds"], r["ratio_to_torch"]
+        parts.append(
+            f"{name.replace('-', ' ')} (B = {r['batch']}, T = {r['steps']}, H = {r['hidden']}): "
+            f"torch {1e3 * med['torch']:.0f} ms, {100 * r['onednn_share_of_torch_step']:.0f} % "
+            f"of it in oneDNN's RNN layer; without oneDNN {ratio['torch_no_onednn']:.2f}x its "
+            f"speed, hand-written {ratio['hand_written']:.2f}x"
+        )
+    return (
+        "one forward and backward step on 1 thread, median of "
+        f"{len(next(iter(res['models'].values()))['seconds']['torch'])}: "
+        + "; ".join(parts)
+        + f" ({_ran(res['meta'])})"
+    )
+
+
 def _goal_cell(r: dict[str, Any], epochs: int, goal_epochs: int) -> str:
     """A network's training-time goal (set for ``goal_epochs``), judged from a run of
     ``epochs``: at another size the time at the goal's epochs is extrapolated and says so."""
@@ -1288,6 +1308,7 @@ RENDERERS: dict[str, tuple[str, Callable[[dict[str, Any]], str]]] = {
     "bench.train_threads": ("bench_train_threads", train_threads_summary),
     "bench.label_mujoco": ("benchmarks/results/label_mujoco_sharp", label_summary),
     "bench.training": ("bench_training", training_summary),
+    "bench.lstm_kernel": ("bench_lstm_kernel", lstm_kernel_summary),
     "bench.training.table": ("bench_training", training_table),
     "bench.training.arithmetic": ("bench_training", training_arithmetic),
     "bench.training.buckets": ("bench_training", training_buckets),

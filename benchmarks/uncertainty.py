@@ -16,6 +16,11 @@ No training here, only predictions of the shipped network (``load_estimator("pre
    inverse-variance blend of the network and the analytical estimate, the analytical std
    being one constant per joint fitted on the corpus's validation grasps. The held-out
    worlds' numbers are reported, never used to choose.
+4. **The blend's own intervals**: its std, ``(1 / s_net^2 + 1 / s_ana^2) ** -0.5``, treats the
+   two errors as independent, so its coverage is measured here, as it is (Gaussian) and after
+   a per-joint scale and tail shape fitted on the sets the network's calibration was fitted
+   on (``fit_std_shape``); ``--write-prior`` puts that fit into ``prior.json``, which
+   ``pretrained:blend`` applies.
 
 Run: python benchmarks/uncertainty.py --corpus out/corpus/wide_close \\
          --corpus out/corpus/wide_cycles --default out/default \\
@@ -38,7 +43,13 @@ from gripstate.estimators import AnalyticalEstimator, load_estimator
 from gripstate.estimators.pretrained import PRETRAINED_DIR
 from gripstate.estimators.prior import blend
 from gripstate.evaluation import metrics as M
-from gripstate.evaluation.calibration import coverage, fit_std_scale, plot_reliability, reliability
+from gripstate.evaluation.calibration import (
+    coverage,
+    fit_std_scale,
+    fit_std_shape,
+    plot_reliability,
+    reliability,
+)
 from gripstate.provenance import versions
 
 WORLDS = ("sensor_capacitive", "mechanism_stiff_linkage", "objects_unseen")
@@ -55,10 +66,6 @@ def _mae(q, batch) -> dict:
     lo, hi = M.bootstrap_mean_ci(s[:, None], c[:, None], seed=0)
     return {"mae_rad": float(s.sum() / c.sum()), "ci": [float(lo[0]), float(hi[0])],
             "_sums": s, "_counts": c}
-
-
-def _blend(q_net, s_net, q_ana, s_ana):
-    return blend(q_net, s_net, q_ana, s_ana)[0]
 
 
 def evaluate_set(name, ds, ids, pre, ana, s_ana, joint_names) -> dict:
@@ -78,7 +85,8 @@ def evaluate_set(name, ds, ids, pre, ana, s_ana, joint_names) -> dict:
             "own_scale_here": coverage(truth, q, raw * fit_std_scale(truth, q, raw))["pooled"],
         }
     net, an = _mae(q, batch), _mae(qa, batch)
-    bl = _mae(_blend(q, std, qa, s_ana), batch)
+    q_bl, s_bl = blend(q, std, qa, s_ana)
+    bl = _mae(q_bl, batch)
     diff = M.paired_bootstrap_difference(net["_sums"], net["_counts"], an["_sums"], an["_counts"])
     diff_bl = M.paired_bootstrap_difference(bl["_sums"], bl["_counts"], net["_sums"],
                                             net["_counts"])
@@ -95,7 +103,30 @@ def evaluate_set(name, ds, ids, pre, ana, s_ana, joint_names) -> dict:
         "pretrained_minus_analytical": diff,
         "blend_minus_pretrained": diff_bl,
         "blend_minus_analytical": diff_bl_an,
+        "blend_coverage": {"as_is_gaussian": coverage(truth, q_bl, s_bl)["pooled"]},
+        "_blend": (truth, q_bl, s_bl),
     }
+
+
+def _pooled(parts) -> tuple[np.ndarray, ...]:
+    """(N, T, F, J) arrays of several sets as one (1, sum N * T, F, J) array each."""
+    F, J = parts[0][0].shape[-2:]
+    return tuple(
+        np.concatenate([p[i].reshape(1, -1, F, J) for p in parts], axis=1) for i in range(3)
+    )
+
+
+def blend_calibration(results: dict, fit_sets: list[str]) -> dict:
+    """The blend's scale and tail shape fitted on ``fit_sets`` (pooled), and every set's
+    coverage with it (written into each result's ``blend_coverage``)."""
+    truth, q, s = _pooled([results[n]["_blend"] for n in fit_sets])
+    nu, scale, losses = fit_std_shape(truth, q, s)
+    for r in results.values():
+        t, qb, sb = r.pop("_blend")
+        cov = coverage(t, qb, sb * scale, nu=nu)
+        r["blend_coverage"]["calibrated"] = cov["pooled"]
+        r["blend_coverage"]["calibrated_per_joint"] = cov["per_joint"]
+    return {"scale": scale.tolist(), "nu": nu, "coverage_loss": losses, "fitted_on": fit_sets}
 
 
 def table(path: Path) -> str:
@@ -137,6 +168,17 @@ def table(path: Path) -> str:
                    f"{m['analytical']['mae_rad']:.3f} | {m['blend']['mae_rad']:.3f} | "
                    f"{d['difference']:+.3f} [{d['ci'][0]:+.3f}, {d['ci'][1]:+.3f}] | "
                    f"{b['difference']:+.3f} [{b['ci'][0]:+.3f}, {b['ci'][1]:+.3f}] | {cell} |")
+    bc = doc.get("blend_calibration")
+    if bc is not None:
+        tail = "Gaussian" if bc["nu"] is None else f"Student-t, nu = {bc['nu']:g}"
+        out += ["", f"The blend's own intervals (scale and tail shape, {tail}, fitted on "
+                + ", ".join(bc["fitted_on"]) + "):", "",
+                "| data | blend as it is (Gaussian) 68 / 95 % | blend calibrated 68 / 95 % |",
+                "|---|---|---|"]
+        for name, r in sets.items():
+            a, c = r["blend_coverage"]["as_is_gaussian"], r["blend_coverage"]["calibrated"]
+            out.append(f"| {name} | {100 * a[0]:.1f} / {100 * a[1]:.1f} | "
+                       f"{100 * c[0]:.1f} / {100 * c[1]:.1f} |")
     pc = doc["prior_choice"]
     out += ["", f"Prior chosen on {pc['chosen_on']} ({pc['rule']}): **{pc['choice']}**."]
     return "\n".join(out)
@@ -180,6 +222,10 @@ def main() -> None:
                  "generated_by": "python benchmarks/uncertainty.py --write-prior "
                  f"{args.write_prior}",
                  "choice": doc["prior_choice"]}
+        bc = doc.get("blend_calibration")
+        if bc is not None:
+            prior.update({"std_scale": bc["scale"], "nu": bc["nu"],
+                          "std_fitted_on": ", ".join(bc["fitted_on"])})
         (PRETRAINED_DIR / PRIOR_FILE).write_text(json.dumps(prior, indent=1) + "\n")
         print(f"wrote {PRETRAINED_DIR / PRIOR_FILE}")
         return
@@ -228,6 +274,10 @@ def main() -> None:
               f"{r['coverage']['pooled'][1]:.3f}; MAE pre {r['mae']['pretrained']['mae_rad']:.4f}"
               f" ana {r['mae']['analytical']['mae_rad']:.4f} "
               f"blend {r['mae']['blend']['mae_rad']:.4f}", flush=True)
+    # the blend's intervals: fitted where the network's calibration was fitted
+    fit_sets = [n for n in results if n.endswith("the scale was fitted here)")]
+    blend_cal = blend_calibration(results, fit_sets)
+    print(f"blend calibration on {fit_sets}: nu {blend_cal['nu']}", flush=True)
     dev_name = next(n for n in results if n.startswith("default world, training split"))
     dev = results[dev_name]
     choice = "blend" if dev["blend_minus_pretrained"]["ci"][1] < 0 else "network"
@@ -236,6 +286,7 @@ def main() -> None:
         "estimator": "pretrained",
         "calibration": pre.calibration.to_dict(),
         "analytical_std_rad": s_ana.tolist(),
+        "blend_calibration": blend_cal,
         "prior_choice": {
             "chosen_on": dev_name,
             "rule": "blend only if its paired 95 % interval against the network lies below 0",

@@ -61,8 +61,16 @@ def test_live_pretrained_puts_the_calibrated_std_in_every_line(tmp_path):
     gripper = _Gripper(g)
     out = io.StringIO()
     rec = LiveRecorder(ROBOTIQ_3F, object_name="mug")
-    run_live(gripper, _Contacts(c, gripper), est, LiveConfig(max_samples=T, object_name="mug"),
-             sink=out, recorder=rec, clock=clock, sleep=clock.sleep)
+    run_live(
+        gripper,
+        _Contacts(c, gripper),
+        est,
+        LiveConfig(max_samples=T, object_name="mug"),
+        sink=out,
+        recorder=rec,
+        clock=clock,
+        sleep=clock.sleep,
+    )
     lines = [json.loads(x) for x in out.getvalue().splitlines()]
     assert len(lines) == T and all(x["estimator"] == "pretrained" for x in lines)
     ds = load_dataset(rec.save(tmp_path / "rec", {"generator": "test"}, 50.0))
@@ -102,4 +110,36 @@ def test_the_blend_leans_on_the_surer_estimate_and_its_two_forms_agree():
         np.testing.assert_allclose(stream.step(g[t], c[t]), qb[0, t], atol=1e-5)
         np.testing.assert_allclose(stream.last_std, sb[0, t], rtol=1e-4)
     qn, sn = est.network.predict_with_std(ds.batch())
-    assert (sb[0] <= sn[0] + 1e-12).all()  # two sources: never less sure than the network
+    q_raw, s_raw = est.predict_raw_std(ds.batch())
+    np.testing.assert_allclose(q_raw, qb)
+    assert (s_raw[0] <= sn[0] + 1e-12).all()  # two sources: never less sure than the network
+    scale = 1.0 if est.calibration is None else np.asarray(est.calibration.scale)
+    np.testing.assert_allclose(sb, s_raw * scale)  # the blend's own calibration on top
+
+
+def test_the_blend_reads_its_calibration_from_prior_json_or_says_what_is_wrong(tmp_path):
+    from gripstate.estimators.prior import PRIOR_FILE, load_blend
+    from gripstate.evaluation.pipeline import std_info
+
+    net = load_estimator("pretrained")
+    prior = json.loads((PRETRAINED_DIR / PRIOR_FILE).read_text())
+    plain = {k: prior[k] for k in ("analytical_std_rad", "analytical_threshold")}
+    (tmp_path / PRIOR_FILE).write_text(json.dumps(plain))
+    old = load_blend(net, tmp_path)  # a prior.json from before the blend had a calibration
+    assert old.calibration is None and std_info(old)["calibrated"] is False
+    scale = np.full((F, J), 1.5)
+    (tmp_path / PRIOR_FILE).write_text(json.dumps({**plain, "std_scale": scale.tolist(), "nu": 6}))
+    new = load_blend(net, tmp_path)
+    assert std_info(new)["calibrated"] is True and std_info(new)["std_nu"] == 6
+    g = np.round(np.linspace(6, 150, 10)[:, None] * np.ones((1, F)))
+    c = np.zeros((10, F, S))
+    a, b = old.stream(), new.stream()
+    for t in range(10):
+        np.testing.assert_allclose(a.step(g[t], c[t]), b.step(g[t], c[t]))
+        np.testing.assert_allclose(b.last_std, 1.5 * a.last_std)
+    for bad, field in (({"std_scale": [[1.0, 2.0]]}, "std_scale"), ({"nu": 1.0}, "nu")):
+        (tmp_path / PRIOR_FILE).write_text(
+            json.dumps({**plain, "std_scale": scale.tolist(), "nu": None, **bad})
+        )
+        with pytest.raises(ValueError, match=f"prior.json: {field}"):
+            load_blend(net, tmp_path)

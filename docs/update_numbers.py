@@ -605,6 +605,24 @@ def training_summary(res: dict[str, Any]) -> str:
     )
 
 
+def twin_phase_summary(res: dict[str, Any]) -> str:
+    """benchmarks/bench_twin_phase.py's JSON: a status read's p50 / p99 at each start offset
+    within the twin's control tick, at the live loop's 50 Hz."""
+    rows = res["offsets"]
+    p50 = [r["p50_ms"] for r in rows]
+    p90 = [r["p90_ms"] for r in rows]
+    p99 = [r["p99_ms"] for r in rows]
+    best, worst = rows[p50.index(min(p50))], rows[p50.index(max(p50))]
+    return (
+        f"`{res['meta']['command']}` ({len(rows)} start offsets {1e3 * res['tick_s'] / len(rows):g}"
+        f" ms apart over one {1e3 * res['tick_s']:g} ms tick, {rows[0]['reads']} reads each at "
+        f"{1 / res['period_s']:g} Hz; {_ran(res['meta'])}): status read p50 from "
+        f"{min(p50):.2f} ms (offset {best['offset_ms']:.1f} ms) to {max(p50):.2f} ms (offset "
+        f"{worst['offset_ms']:.1f} ms), p90 from {min(p90):.2f} to {max(p90):.2f} ms, p99 from "
+        f"{min(p99):.2f} to {max(p99):.2f} ms"
+    )
+
+
 def lstm_kernel_summary(res: dict[str, Any]) -> str:
     """benchmarks/bench_lstm_kernel.py's JSON: one training step of each paper network's LSTM
     layer, torch (oneDNN's fused RNN), torch without oneDNN and a hand-written LSTM."""
@@ -1309,6 +1327,7 @@ RENDERERS: dict[str, tuple[str, Callable[[dict[str, Any]], str]]] = {
     "bench.label_mujoco": ("benchmarks/results/label_mujoco_sharp", label_summary),
     "bench.training": ("bench_training", training_summary),
     "bench.lstm_kernel": ("bench_lstm_kernel", lstm_kernel_summary),
+    "live.twin_phase": ("twin_phase", twin_phase_summary),
     "bench.training.table": ("bench_training", training_table),
     "bench.training.arithmetic": ("bench_training", training_arithmetic),
     "bench.training.buckets": ("bench_training", training_buckets),

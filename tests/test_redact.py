@@ -17,6 +17,9 @@ from gripstate.redact import redact
         ("socket://h:1?password=hunter2&x=1", "socket://h:1?password=***&x=1"),
         ("host=h user=me password=hunter2 dbname=x", "password=*** dbname=x"),
         ("tcp://192.168.1.11:502", "tcp://192.168.1.11:502"),  # nothing secret: unchanged
+        ("rtu:///admin:hunter2@/dev/ttyUSB0", "rtu:///admin:***@/dev/ttyUSB0"),
+        ("postgresql://h/db?sslpassword=hunter2&x=1", "?sslpassword=***&x=1"),
+        ("host=h sslpassword = hunter2", "sslpassword = ***"),
     ],
 )
 def test_redact_hides_passwords_and_keeps_the_rest(text, kept):
@@ -50,6 +53,14 @@ def test_tune_by_object_keeps_the_test_objects_out(tmp_path, make_synthetic_data
     objects = ds.grasp_objects()
     held_out = {objects[g] for g in ds.grasp_ids if g not in trained}
     assert held_out and not held_out & {objects[g] for g in trained}  # whole objects held out
+
+
+def test_a_serial_gripper_address_hides_its_password():
+    result = CliRunner().invoke(
+        app, ["gripper", "status", "--gripper", "rtu://admin:hunter2@/dev/nonexistent-tty"]
+    )
+    assert result.exit_code == 2, result.output
+    assert "hunter2" not in result.output and "Traceback" not in result.output
 
 
 def test_gripper_url_errors_hide_the_password():

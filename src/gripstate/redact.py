@@ -14,11 +14,13 @@ __all__ = ["redact", "MASK"]
 
 MASK = "***"
 
-# scheme://user:password@  (the password may be empty; user names keep their place)
-_USERINFO = re.compile(r"(?P<head>[A-Za-z][A-Za-z0-9+.\-]*://[^:/@\s]*):(?P<secret>[^@\s]*)@")
+# scheme://user:password@  (the password may be empty; user names keep their place), also
+# after a third slash, as a serial address is shown (rtu:///user:password@/dev/ttyUSB0)
+_USERINFO = re.compile(r"(?P<head>[A-Za-z][A-Za-z0-9+.\-]*:///?[^:/@\s]*):(?P<secret>[^@\s]*)@")
 # ?password=...  &token=...  (also "password=..." in libpq keyword strings)
 _PARAM = re.compile(
-    r"(?P<head>\b(?:password|passwd|pwd|token|secret|api_key|apikey)\s*=\s*)(?P<secret>[^&\s;,'\"]+)",
+    r"(?P<head>\b[A-Za-z_]*(?:password|passwd|pwd|token|secret|api_key|apikey)\s*=\s*)"
+    r"(?P<secret>[^&\s;,'\"]+)",
     re.IGNORECASE,
 )
 

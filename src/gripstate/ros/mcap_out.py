@@ -31,7 +31,7 @@ from gripstate.hand import Hand
 from gripstate.ros.encode import SampleEncoder, Topics, record_arrays
 from gripstate.ros.messages import typestore
 
-__all__ = ["McapSink", "write_predictions_mcap"]
+__all__ = ["McapSink", "check_mcap_replaceable", "write_predictions_mcap"]
 
 CHUNK_BYTES = 16 * 1024  # about 0.4 s of the three topics at 50 Hz
 
@@ -42,6 +42,29 @@ def _require_mcap() -> None:
     except ImportError:
         msg = "writing MCAP needs the 'mcap' package: pip install 'gripstate[ros]'"
         raise ValueError(msg) from None
+
+
+def check_mcap_replaceable(path: str | Path) -> None:
+    """Raise ``ValueError`` unless ``path`` is free or an MCAP file that gripstate wrote (its
+    header's library names gripstate): what ``--overwrite`` may replace. Reads, never deletes.
+    """
+    path = Path(path)
+    if not (path.exists() or path.is_symlink()):
+        return
+    library = ""
+    if path.is_file() and not path.is_symlink():
+        try:
+            from mcap.reader import make_reader
+
+            with path.open("rb") as f:
+                library = str(make_reader(f).get_header().library)
+        except Exception:  # noqa: BLE001 - not an MCAP file: refused below
+            library = ""
+    if not library.startswith("gripstate"):
+        raise ValueError(
+            f"{path}: exists and is not an MCAP file written by gripstate; refusing to replace "
+            "it (nothing was changed: choose another output path, or move it away yourself)"
+        )
 
 
 class McapSink:
@@ -75,6 +98,8 @@ class McapSink:
         self.path = Path(path)
         if self.path.exists() and not overwrite:
             raise ValueError(f"{self.path}: already exists (pass --overwrite)")
+        if overwrite:
+            check_mcap_replaceable(self.path)  # now, not at close
         self.encoder = SampleEncoder(hand, prefix, limit_policy, topics or Topics())
         self.hand = hand
         self.scissor_counts = scissor_counts

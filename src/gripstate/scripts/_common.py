@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import contextlib
+import re
 from collections.abc import Iterator
+from pathlib import Path
 
 import typer
 from rich.markup import escape
@@ -18,7 +20,28 @@ RAY_ADDRESS_HELP = (
     "the run folders are written there."
 )
 
-__all__ = ["console", "user_errors", "redact", "check_data_rate"]
+__all__ = ["console", "user_errors", "redact", "check_data_rate", "os_error_line"]
+
+# the temporary names the atomic writers use beside an output: ".NAME.tmp" and mkstemp's
+# ".NAME.XXXXXXXX.tmp"
+_TMP_NAME = re.compile(r"^\.(?P<name>.+?)(?:\.[A-Za-z0-9_]{8})?\.tmp$")
+_TMP_IN_TEXT = re.compile(r"(?P<dir>/)\.(?P<name>[^/\s'\"]+?)(?:\.[A-Za-z0-9_]{8})?\.tmp\b")
+
+
+def os_error_line(e: OSError) -> str:
+    """One line for an operating-system error: the path it is about (the output's own name
+    where the error names the temporary file written beside it), then what the OS said
+    (``perm/ro/x.parquet: Permission denied``); without a path, the error as it is."""
+    if e.filename is None:  # e.g. pyarrow's: the path is in the text
+        return _TMP_IN_TEXT.sub(lambda m: m["dir"] + m["name"], str(e))
+    path = Path(str(e.filename))
+    m = _TMP_NAME.match(path.name)
+    if m:
+        path = path.with_name(m["name"])
+    what = e.strerror or str(e)
+    if e.filename2 is not None:
+        return f"{path} -> {e.filename2}: {what}"
+    return f"{path}: {what}"
 
 
 @contextlib.contextmanager
@@ -29,8 +52,11 @@ def user_errors() -> Iterator[None]:
 
     try:
         yield
-    except (DatasetError, HandError, FileNotFoundError, ValueError) as e:
+    except (DatasetError, HandError, ValueError) as e:
         console.print(f"[bold red]error:[/] {escape(redact(e))}", highlight=False)
+        raise typer.Exit(2) from None
+    except OSError as e:  # unreadable input, unwritable output, a folder where a file goes
+        console.print(f"[bold red]error:[/] {escape(redact(os_error_line(e)))}", highlight=False)
         raise typer.Exit(2) from None
 
 

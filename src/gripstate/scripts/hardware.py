@@ -17,7 +17,7 @@ from pathlib import Path
 import typer
 from rich.markup import escape
 
-from gripstate.scripts._common import console, redact
+from gripstate.scripts._common import console, os_error_line, redact
 
 DEFAULT_GRIPPER = "tcp://192.168.1.11:502"
 
@@ -47,9 +47,42 @@ def hardware_errors() -> Iterator[None]:
     logging.getLogger("pymodbus.logging").setLevel(logging.CRITICAL)
     try:
         yield
-    except (GripperError, DatasetError, ValueError, OSError, TimeoutError) as e:
+    except (GripperError, DatasetError, ValueError, TimeoutError) as e:
         console.print(f"[bold red]error:[/] {escape(redact(e))}", highlight=False)
         raise typer.Exit(2) from None
+    except OSError as e:
+        console.print(f"[bold red]error:[/] {escape(redact(os_error_line(e)))}", highlight=False)
+        raise typer.Exit(2) from None
+
+
+_LIVE_LINE_KEYS = frozenset({"grasp", "sample", "tick", "estimator", "q"})
+
+
+def _check_lines_output(out: Path, overwrite: bool) -> None:
+    """``live --out``: a new file, an empty one or a device or pipe (``/dev/null``) is written;
+    an existing file only with ``--overwrite`` and only when its first line is a sample that
+    ``gripstate live`` wrote (anything else is refused, and nothing is changed)."""
+    if not out.exists():
+        return
+    if out.is_dir():
+        raise ValueError(f"{out}: is a folder; --out takes a file for the JSON lines")
+    if not out.is_file() or out.stat().st_size == 0:
+        return
+    if not overwrite:
+        raise ValueError(
+            f"{out}: already exists (pass --overwrite to replace the JSON lines of an earlier "
+            "`gripstate live` there)"
+        )
+    try:
+        with out.open("rb") as f:
+            first = json.loads(f.readline(1 << 20))
+    except (OSError, ValueError):
+        first = None
+    if not (isinstance(first, dict) and _LIVE_LINE_KEYS <= first.keys()):
+        raise ValueError(
+            f"{out}: exists and is not JSON lines written by `gripstate live`; refusing to "
+            "replace it (nothing was changed: choose another --out, or move it away yourself)"
+        )
 
 
 def _open_gripper(url: str, io_timeout_s: float):
@@ -376,7 +409,11 @@ def live(
         help="Also record the session as a gripstate dataset at this path (written as it goes "
         "to PATH.journal.jsonl, made into the dataset at the end).",
     ),
-    overwrite: bool = typer.Option(False, help="Replace an existing recording."),
+    overwrite: bool = typer.Option(
+        False,
+        help="Replace what an earlier `gripstate live` wrote at --record, --mcap or --out "
+        "(anything else there is refused).",
+    ),
     duration: float | None = typer.Option(None, help="Stop after this many seconds."),
     rate: float = typer.Option(50.0, help="Loop rate, Hz."),
     out: Path | None = typer.Option(None, help="Write the JSON lines here instead of stdout."),
@@ -448,6 +485,8 @@ def live(
         )
         if record is not None and record.exists() and not overwrite:
             raise ValueError(f"{record}: already exists (pass --overwrite)")
+        if out is not None:
+            _check_lines_output(out, overwrite)
         if record is not None and journal_path(record).exists():
             raise ValueError(
                 f"{journal_path(record)}: the journal of an unfinished recording is in the way; "

@@ -152,7 +152,11 @@ def predict(
     from gripstate.provenance import versions
 
     with user_errors():
-        if overwrite:
+        if overwrite and out.suffix.lower() == ".mcap":
+            from gripstate.ros.mcap_out import check_mcap_replaceable
+
+            check_mcap_replaceable(out)  # an earlier predict's or live's joint states
+        elif overwrite:
             check_replaceable(out, PREDICT_GENERATOR)
         ds = load_dataset(dataset, require_truth=False)
         est = load_estimator(str(run_dir), ds.hand)

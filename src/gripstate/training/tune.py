@@ -15,6 +15,7 @@ The tune folder holds ``study.db`` (default storage), ``best.json`` (the best tr
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import random
 import socket
@@ -32,7 +33,7 @@ from gripstate.training.config import AUTO_THREADS, RunConfig, preset
 from gripstate.training.loop import FitState, fit, make_augment
 from gripstate.training.train import prepare, resolve_device
 
-__all__ = ["TuneConfig", "TuneError", "tune", "sample_config", "open_study"]
+__all__ = ["TuneConfig", "TuneError", "tune", "sample_config", "open_study", "check_tune_folder"]
 
 
 class TuneError(ValueError):
@@ -150,6 +151,40 @@ def open_study(tc: TuneConfig, out_dir: Path, seed: int) -> Any:
     raise TuneError(redact(f"tune: cannot open study {tc.study!r} at {url} ({last})")) from None
 
 
+#: What a tune folder holds: its own outputs and SQLite's files beside the study.
+TUNE_FILES = frozenset(
+    {"study.db", "study.db-journal", "study.db-wal", "study.db-shm", "best.json", "trials.csv"}
+)
+
+
+def check_tune_folder(out: Path) -> None:
+    """Raise ``ValueError`` unless ``out`` is free, an empty folder or a tune folder (only
+    :data:`TUNE_FILES`, a ``best.json`` with tune's ``"tune"`` record): workers share a tune
+    folder and a second run continues its study, but nothing else is written into."""
+    if not (out.exists() or out.is_symlink()):
+        return
+    if not out.is_dir() or out.is_symlink():
+        raise ValueError(f"{out}: exists and is not a folder; --out takes a tune folder")
+    names = {p.name for p in out.iterdir()}
+    others = sorted(n for n in names - TUNE_FILES if not (n.startswith(".") and n.endswith(".tmp")))
+    if others:
+        raise ValueError(
+            f"{out}: not a tune folder (it holds {', '.join(others[:3])}"
+            f"{', ...' if len(others) > 3 else ''}); refusing to write into it (nothing was "
+            "changed: choose a new --out, or the folder of an earlier tune to continue its study)"
+        )
+    if "best.json" in names:
+        try:
+            best = json.loads((out / "best.json").read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            best = None
+        if not (isinstance(best, dict) and "tune" in best):
+            raise ValueError(
+                f"{out / 'best.json'}: not a tune result; refusing to write into {out} "
+                "(nothing was changed)"
+            )
+
+
 def tune(
     dataset: Dataset,
     tc: TuneConfig,
@@ -166,6 +201,7 @@ def tune(
     import optuna
 
     out = Path(out_dir)
+    check_tune_folder(out)
     out.mkdir(parents=True, exist_ok=True)
     worker = f"{socket.gethostname()}:{os.getpid()}"
     seed = tc.seed if tc.seed is not None else random.SystemRandom().randrange(2**31)

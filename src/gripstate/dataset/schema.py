@@ -201,13 +201,28 @@ class DatasetMetadata:
         rates = d.get("rates_hz", {}) or {}
         if not isinstance(rates, dict):
             raise DatasetError(f"{source}: field 'rates_hz' must be an object")
+        for key in ("sensors", "ground_truth"):
+            r = rates.get(key)
+            ok = r is None or (
+                isinstance(r, (int, float)) and not isinstance(r, bool) and 0 < r < float("inf")
+            )
+            if not ok:
+                raise DatasetError(
+                    f"{source}: field 'rates_hz.{key}' is {r!r}, expected a positive number of Hz "
+                    "or null"
+                )
         units = d.get("units") or {}
         check_units(units, source)
+        prov = d.get("provenance") or {}
+        if not isinstance(prov, dict):
+            raise DatasetError(
+                f"{source}: field 'provenance' is a {type(prov).__name__}, expected an object"
+            )
         return cls(
             hand=hand,
             sensor_rate_hz=rates.get("sensors"),
             ground_truth_rate_hz=rates.get("ground_truth"),
             units={**DEFAULT_UNITS, **units},
-            provenance=d.get("provenance") or {},
+            provenance=prov,
             format_version=version,
         )

@@ -270,6 +270,15 @@ class BoardSpec:
             raise CalibrationError("board: square_m must be positive (metres)")
         if self.kind == "charuco" and not 0 < self.marker_m < self.square_m:
             raise CalibrationError("board: marker_m must be positive and below square_m")
+        if self.kind == "charuco":
+            import cv2
+
+            known = sorted(n for n in dir(cv2.aruco) if n.startswith("DICT_"))
+            if self.dictionary not in known:
+                raise CalibrationError(
+                    f"board dictionary {self.dictionary!r}: expected a cv2.aruco dictionary, "
+                    f"e.g. {', '.join(known[:4])}, ..."
+                )
 
 
 def board_object_points(board: BoardSpec) -> np.ndarray:

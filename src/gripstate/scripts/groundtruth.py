@@ -449,8 +449,10 @@ def render_tags_command(  # noqa: ANN001 - the render command's options, passed 
     out, cfg, grasp, fps, width, height, exposure_ms, noise, codec, max_frames, overwrite
 ) -> None:
     """``gripstate render --tags`` (called from the render command with its options)."""
+    from gripstate.sim.render import check_image_size
     from gripstate.sim.tagged import TagRigParams
 
+    check_image_size(width, height)
     params = TagRigParams(width=width, height=height, fps=fps, exposure_s=exposure_ms / 1000,
                           noise_grey=noise, codec=codec)  # fmt: skip
     which = [int(g) if g.isdigit() else g for g in grasp.split(",")] if grasp != "all" else None

@@ -162,15 +162,7 @@ def predict(
         est = load_estimator(str(run_dir), ds.hand)
         check_data_rate(est, ds)
         if grasps != "all":
-            if not run_dir.is_dir():
-                raise ValueError(f"--grasps {grasps}: only a run folder has a split.json")
-            split = json.loads((run_dir / "split.json").read_text())
-            if grasps not in ("test", "train"):
-                raise ValueError(f"--grasps: expected all, test or train, got {grasps!r}")
-            ids = split[grasps]
-            if not ids:
-                raise ValueError(f"{run_dir / 'split.json'}: the run has no {grasps} grasps")
-            ds = ds.subset(ids)
+            ds = ds.subset(_split_ids(run_dir, grasps, ds.grasp_ids))
         batch = ds.batch()
         if out.suffix == ".mcap":  # ROS 2 joint states, see gripstate.ros.mcap_out
             _predict_mcap(ds, batch, est, out, overwrite, str(dataset), grasps, urdf_limits)
@@ -212,6 +204,35 @@ def predict(
             "joint limits)"
         )
     console.print(f"[green]{out}[/]: predictions of {est.name} for {len(batch)} grasps{note}")
+
+
+def _split_ids(run_dir: Path, grasps: str, have: list[str]) -> list[str]:
+    """``predict --grasps test|train``: the run's grasp ids of that part, checked (the file,
+    its field and the ids the data holds), in one message naming what is wrong."""
+    if grasps not in ("test", "train"):
+        raise ValueError(f"--grasps: expected all, test or train, got {grasps!r}")
+    if not run_dir.is_dir():
+        raise ValueError(f"--grasps {grasps}: only a run folder has a split.json")
+    path = run_dir / "split.json"
+    if not path.is_file():
+        raise ValueError(f"{path}: missing (--grasps {grasps} needs the run's split)")
+    try:
+        split = json.loads(path.read_text(encoding="utf-8"))
+    except (ValueError, UnicodeDecodeError) as e:
+        raise ValueError(f"{path}: not valid JSON ({e})") from None
+    ids = split.get(grasps) if isinstance(split, dict) else None
+    if not isinstance(ids, list) or not all(isinstance(g, str) for g in ids):
+        raise ValueError(f"{path}: field {grasps!r} must be a list of grasp ids")
+    if not ids:
+        raise ValueError(f"{path}: the run has no {grasps} grasps")
+    known = set(have)
+    missing = [g for g in ids if g not in known]
+    if len(missing) == len(ids):
+        raise ValueError(
+            f"{path}: none of its {len(ids)} {grasps} grasps is in the data (e.g. {ids[0]!r}): "
+            "is it the dataset the run was trained on?"
+        )
+    return ids
 
 
 def _predict_mcap(  # noqa: ANN001 - dataset, batch, estimator

@@ -115,6 +115,18 @@ def _write_frames(frames: list[np.ndarray], out: Path, fps: float) -> list[Path]
     return paths
 
 
+#: The largest image side rendered (pixels): offscreen framebuffers beyond what the GL
+#: driver allows fail deep inside MuJoCo; 8192 is within every current driver's limit.
+MAX_IMAGE_PX = 8192
+
+
+def check_image_size(width: int, height: int) -> None:
+    """Refuse an image size MuJoCo's offscreen buffer cannot take (one clear message)."""
+    for name, v in (("width", width), ("height", height)):
+        if not 16 <= v <= MAX_IMAGE_PX:
+            raise ValueError(f"--{name} {v}: expected 16 to {MAX_IMAGE_PX} pixels")
+
+
 def render_grasp(
     out: str | os.PathLike[str],
     config: ExperimentConfig | None = None,
@@ -149,6 +161,7 @@ def render_grasp(
 
     if fps <= 0 or speed <= 0:
         raise ValueError("fps and speed must be positive")
+    check_image_size(width, height)
     check_render_out(out, overwrite)
     config = config or ExperimentConfig()
     plans = plan_grasps(config, hand)

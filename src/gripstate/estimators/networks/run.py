@@ -156,6 +156,11 @@ def read_run_config(run_dir: str | os.PathLike[str]) -> dict[str, Any]:
         raise RunError(
             f"{path}: field 'format_version' is {v!r}; this gripstate reads 1..{RUN_FORMAT_VERSION}"
         )
+    for key in ("hand", "network", "inputs", "outputs", "training"):  # objects where present
+        if key in cfg and cfg[key] is not None and not isinstance(cfg[key], dict):
+            raise RunError(
+                f"{path}: field {key!r} is a {type(cfg[key]).__name__}, expected an object"
+            )
     return cfg
 
 

@@ -118,6 +118,43 @@ def draw_overlay(
     return out
 
 
+#: The files of a QA report folder (besides ``overlay_*.png``).
+REPORT_FILES = frozenset({"detections.csv", "coverage.png", "summary.json"})
+
+
+def check_report_folder(folder: str | os.PathLike[str], overwrite: bool = False) -> None:
+    """Raise ``ValueError`` unless ``folder`` is free, empty, or (with ``overwrite``) an
+    earlier QA report: only its files, and a ``summary.json`` with the report's per-grasp
+    table. Nothing else is ever written into or replaced."""
+    out = Path(folder)
+    if not (out.exists() or out.is_symlink()):
+        return
+    if not out.is_dir() or out.is_symlink():
+        raise ValueError(f"--report {out}: exists and is not a folder")
+    names = {p.name for p in out.iterdir()}
+    if not names:
+        return
+    others = sorted(
+        n for n in names - REPORT_FILES
+        if not (n.startswith("overlay_") and n.endswith(".png"))
+        and not (n.startswith(".") and n.endswith(".tmp"))
+    )  # fmt: skip
+    try:
+        summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        summary = None
+    if others or not (isinstance(summary, dict) and "per_grasp" in summary):
+        held = f" (it holds {', '.join(others[:3])})" if others else ""
+        raise ValueError(
+            f"--report {out}: not a label QA report{held}; refusing to write into it (nothing "
+            "was changed: choose a new folder)"
+        )
+    if not overwrite:
+        raise ValueError(
+            f"--report {out}: holds an earlier report (pass --overwrite to replace it)"
+        )
+
+
 def write_label_report(
     folder: str | os.PathLike[str],
     report: LabelReport,

@@ -7,6 +7,7 @@ from frames at a known pose; ``label`` fills a dataset's ``q`` columns from came
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -99,7 +100,9 @@ def label(
         help="Frame to draw with its detected tags in the report: 'GRASP:INDEX' or 'INDEX' "
         "(repeatable).",
     ),
-    overwrite: bool = typer.Option(False, help="Replace an existing output dataset."),
+    overwrite: bool = typer.Option(
+        False, help="Replace an existing output dataset (and an earlier --report)."
+    ),
 ) -> None:
     """Fill a dataset's joint angles from AprilTag frames (folders or videos) of one or two cameras.
 
@@ -137,6 +140,10 @@ def label(
             min_labelled=min_labelled / 100,
             container_times=container_times,
         )
+        if report_dir is not None:  # now, before the labelling, not after it
+            from gripstate.groundtruth.qa import check_report_folder
+
+            check_report_folder(report_dir, overwrite)
         ds = load_dataset(dataset)
         layout = load_layout(tags, ds.hand)
         layout.require_calibrated()
@@ -233,7 +240,7 @@ def tags_render(
     tags: Path | None = typer.Option(None, "--tags", help="Layout (default: tags init's)."),
     dpi: int = typer.Option(600, help="Printer resolution of the PNGs, dots per inch."),
     page: str = typer.Option("a4", help="Page of the PDF sheet: a4 or letter."),
-    overwrite: bool = typer.Option(False, help="Replace an existing PDF."),
+    overwrite: bool = typer.Option(False, help="Replace an existing PDF or tag images."),
 ) -> None:
     """Printable tags: a PDF sheet at exact size (ids, scale bar, cut marks) or one PNG per tag."""
     from gripstate.groundtruth.apriltag import default_layout, load_layout, tag_image
@@ -254,14 +261,28 @@ def tags_render(
 
         if dpi < 72:
             raise ValueError(f"--dpi {dpi}: expected at least 72")
+
+        def png(t) -> Path:  # noqa: ANN001 - a layout tag
+            where = "palm" if t.finger is None else f"{t.finger}{'palm' if t.link == 0 else t.link}"
+            return out / f"tag36h11_{t.id:03d}_{where}_{layout.size_of(t.id) * 1000:g}mm.png"
+
+        if out.exists() and not out.is_dir():
+            raise ValueError(f"{out}: exists and is not a folder (a folder of PNGs, or sheet.pdf)")
+        there = [png(t) for t in layout.tags if png(t).exists()]
+        if there and not overwrite:  # the tag images of an earlier run, or files of that name
+            raise ValueError(
+                f"{there[0]}: already exists ({len(there)} of the {len(layout.tags)} tag images "
+                "are there; pass --overwrite to replace them)"
+            )
         out.mkdir(parents=True, exist_ok=True)
+        from gripstate.dataset.io import atomic_output
+
         for t in layout.tags:
             size_m = layout.size_of(t.id)
             px_per_bit = max(1, round(size_m / 0.0254 * dpi / 8))
             img = tag_image(t.id, px_per_bit=px_per_bit, margin_bits=1)
-            where = "palm" if t.finger is None else f"{t.finger}{'palm' if t.link == 0 else t.link}"
-            path = out / f"tag36h11_{t.id:03d}_{where}_{size_m * 1000:g}mm.png"
-            Image.fromarray(img).save(path, dpi=(dpi, dpi))  # PNG pHYs keeps the print size
+            with atomic_output(png(t)) as tmp:  # PNG pHYs keeps the print size
+                Image.fromarray(img).save(tmp, format="PNG", dpi=(dpi, dpi))
     printed = 8 * px_per_bit / dpi * 25.4
     console.print(
         f"[green]{out}[/]: {len(layout.tags)} tags; print at {dpi} dpi, no scaling (black "
@@ -376,6 +397,40 @@ def _parse_pose(specs: list[str], hand: Hand) -> np.ndarray:
     return q
 
 
+#: What ``render --tags`` writes at the top of its folder.
+RIG_ENTRIES = frozenset(
+    {"recorded", "tagcam1", "tagcam2", "truth", "truth_rows", "tagcam1.json", "tagcam2.json",
+     "tags.json"}
+)  # fmt: skip
+
+
+def _check_rig_folder(out: Path, overwrite: bool) -> None:
+    """``render --tags --out``: a new or empty folder, or with ``overwrite`` an earlier
+    finished rig (only the rig's entries, and its ``tagcam1.json`` the simulator's camera);
+    anything else is refused before anything is written."""
+    if not out.exists():
+        return
+    if not out.is_dir():
+        raise ValueError(f"{out}: exists and is not a folder")
+    names = {p.name for p in out.iterdir()}
+    if not names:
+        return
+    if not overwrite:
+        raise ValueError(f"{out}: already exists and is not empty (pass --overwrite)")
+    try:
+        cam = json.loads((out / "tagcam1.json").read_text(encoding="utf-8"))
+        ours = (cam.get("provenance") or {}).get("source") == "simulator"
+    except (OSError, ValueError, AttributeError):
+        ours = False
+    others = sorted(names - RIG_ENTRIES)
+    if others or not ours:
+        held = f" (it holds {', '.join(others[:3])})" if others else ""
+        raise ValueError(
+            f"{out}: not a finished `render --tags` folder{held}; refusing to replace it "
+            "(nothing was changed: choose a new --out, or move it away yourself)"
+        )
+
+
 def render_tag_rig(
     out: Path,
     config: object,
@@ -406,8 +461,7 @@ def render_tag_rig(
     from gripstate.hand import ROBOTIQ_3F
     from gripstate.sim.tagged import CAMERAS, render_tagged_experiment, tag_ids
 
-    if out.exists() and any(out.iterdir()) and not overwrite:
-        raise ValueError(f"{out}: already exists and is not empty (pass --overwrite)")
+    _check_rig_folder(out, overwrite)
     info = render_tagged_experiment(out, config, params, grasps, max_frames=max_frames)
     cams = []
     for name in CAMERAS:

@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import numbers
+import re
 from dataclasses import fields
 from typing import Any, TypeVar
+
+import numpy as np
 
 __all__ = ["config_from_dict"]
 
@@ -22,8 +26,43 @@ def config_from_dict(cls: type[T], d: Any, source: str) -> T:
     unknown = sorted(set(d) - known)
     if unknown:
         raise ValueError(f"{source}: unknown fields {unknown}; expected some of {sorted(known)}")
+    dotted = re.fullmatch(r"[A-Za-z_][\w.]*", source) is not None  # "ExperimentConfig.physics"
+    for f in fields(cls):  # type: ignore[arg-type]
+        if f.name in d:
+            where = f"{source}.{f.name}" if dotted else f"{source}: {f.name}"
+            _check_scalar(d[f.name], f.type, where)
     try:
         return cls(**d)
     except (TypeError, ValueError) as e:
         text = str(e)
         raise ValueError(text if text.startswith(source) else f"{source}: {text}") from None
+
+
+# the annotation (a string, under ``from __future__ import annotations``) -> what a JSON value
+# of it may be; other annotations (nested configs, tuples) are checked by their own classes
+_SCALARS: dict[str, tuple[str, Any]] = {
+    "bool": ("true or false", lambda v: isinstance(v, (bool, np.bool_))),
+    "int": ("an integer", lambda v: isinstance(v, numbers.Integral) and not _is_bool(v)),
+    "float": ("a number", lambda v: isinstance(v, numbers.Real) and not _is_bool(v)),
+    "str": ("a string", lambda v: isinstance(v, str)),
+}
+
+
+def _is_bool(v: Any) -> bool:
+    return isinstance(v, (bool, np.bool_))
+
+
+def _check_scalar(value: Any, annotation: Any, where: str) -> None:
+    """Raise ``ValueError`` when ``value`` is not of the field's plain type (``"no"`` for a
+    bool, ``true`` for an integer): JSON's truthy strings must not pass as settings."""
+    text = annotation if isinstance(annotation, str) else getattr(annotation, "__name__", "")
+    parts = [p.strip() for p in text.split("|")]
+    optional = "None" in parts
+    kinds = [p for p in parts if p != "None"]
+    if len(kinds) != 1 or kinds[0] not in _SCALARS or (optional and value is None):
+        return
+    expected, ok = _SCALARS[kinds[0]]
+    if not ok(value):
+        raise ValueError(
+            f"{where}: expected {expected}{' or null' if optional else ''}, got {value!r}"
+        )

@@ -116,3 +116,14 @@ def test_atomic_output_replaces_whole_or_not_at_all(tmp_path):
     mask = os.umask(0)
     os.umask(mask)
     assert stat.S_IMODE(target.stat().st_mode) == 0o666 & ~mask  # not mkstemp's 0600
+
+
+def test_a_dataset_folder_has_the_modes_of_a_plain_folder(tmp_path, make_synthetic_dataset):
+    import os
+    import stat
+
+    ds = make_synthetic_dataset(n_grasps=1)
+    path = write_dataset(ds.frame, tmp_path / "d", ds.metadata)
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o777 & ~mask  # not mkdtemp's 0700

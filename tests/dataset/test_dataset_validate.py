@@ -50,6 +50,7 @@ def test_valid_csv_passes_and_info_summarises(tmp_path):
     assert summary["rates_hz"]["measured"] == pytest.approx(50.0)
     human = runner.invoke(app, ["info", str(path)])
     assert human.exit_code == 0 and "2 grasps" in human.output
+    assert "2 grasps" in human.stdout and "2 grasps" not in human.stderr  # the output, not a log
 
 
 @pytest.mark.parametrize(
@@ -78,7 +79,7 @@ def test_each_bad_input_gets_its_own_message(tmp_path, rows, header, expected):
     messages = [str(i) for i in iter_issues(path)]
     assert any(expected in m and "bad.csv" in m for m in messages), messages
     result = runner.invoke(app, ["validate", str(path)])
-    assert result.exit_code == 1
+    assert result.exit_code == 2
     assert expected in result.output
     with pytest.raises(DatasetError, match="bad.csv"):
         load_dataset(path)
@@ -89,7 +90,7 @@ def test_empty_file(tmp_path):
         path = tmp_path / "empty.csv"
         path.write_text(text)
         result = runner.invoke(app, ["validate", str(path)])
-        assert result.exit_code == 1
+        assert result.exit_code == 2
         assert "empty.csv: the file holds no data rows" in result.output
 
 
@@ -101,7 +102,7 @@ def test_unknown_finger_names_in_metadata(tmp_path):
     meta["hand"]["fingers"][2]["name"] = "D"
     meta_path.write_text(json.dumps(meta))
     result = runner.invoke(app, ["validate", str(tmp_path / "ds")])
-    assert result.exit_code == 1
+    assert result.exit_code == 2
     # the metadata's finger D has no columns in the file, and D is unknown to the Robotiq hand
     assert "column 'g_D': missing column" in result.output
     from gripstate.hand import ROBOTIQ_3F

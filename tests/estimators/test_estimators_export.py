@@ -287,3 +287,12 @@ def test_exported_q_std_is_the_calibrated_std_of_the_stream(tiny_data, tiny_runs
                 feed[s["input"]] = v
             stream.step(b.g[0, t], b.c[0, t])
             np.testing.assert_allclose(res[0], stream.last_std, rtol=1e-4, atol=1e-6)
+
+
+def test_export_refuses_a_rate_other_than_the_one_the_run_was_trained_at(tiny_runs, tmp_path):
+    run = tiny_runs["entire-hand"]
+    r = _cli("export", run, "--out", tmp_path / "m.onnx", "--sample-rate", "20")
+    assert r.exit_code == 2 and "--sample-rate 20" in r.output and "50 Hz" in r.output
+    assert not (tmp_path / "m.onnx").exists()
+    r = _cli("export", run, "--out", tmp_path / "m.onnx", "--sample-rate", "50")  # its own: fine
+    assert r.exit_code == 0, r.output

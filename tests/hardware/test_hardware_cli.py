@@ -109,6 +109,8 @@ def test_live_stops_cleanly_when_the_taxel_board_is_silent(url, tmp_path):
         (["gripper", "status", "--gripper", "tcp://h:70000"], "port must be 1..65535"),
         (["gripper", "status", "--gripper", "tcp://h:5020/x/y"], "unexpected path '/x/y'"),
         (["gripper", "status", "--gripper", "tcp://me:pw@h:0"], "me:***@"),
+        (["gripper", "status", "--gripper", "tcp://[::1"], "'tcp://[::1': Invalid IPv6 URL"),
+        (["gripper", "status", "--gripper", "tcp://[zz]:502"], "'zz' does not appear"),
         (["live", "--taxels", "socket://127.0.0.1:0"], "port must be 1..65535"),
         (["live-recover", "/nonexistent/x.journal.jsonl"], "no such journal"),
     ],

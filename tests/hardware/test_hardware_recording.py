@@ -453,3 +453,22 @@ def test_recovery_writes_beside_a_moved_journal(tmp_path):
     done = finalise_journal(moved, recovered=True)
     assert done.path == tmp_path / "b" / "session" and done.samples == 20
     assert not moved.exists() and not (tmp_path / "a" / "rec").exists()
+
+
+@pytest.mark.parametrize(
+    "field, value, needle",
+    [("rate_hz", "50", "header field 'rate_hz' is '50'"),
+     ("rate_hz", -1, "header field 'rate_hz' is -1"),
+     ("format_version", 2, "header field 'format_version' is 2")],
+)  # fmt: skip
+def test_a_journal_header_with_a_bad_rate_or_version_is_named(tmp_path, field, value, needle):
+    journal, _, _ = journal_run(tmp_path, 10)
+    journal.close()
+    lines = journal.journal.read_bytes().split(b"\n")
+    header = json.loads(lines[0])
+    header[field] = value
+    lines[0] = json.dumps(header).encode()
+    journal.journal.write_bytes(b"\n".join(lines))
+    with pytest.raises(DatasetError, match=needle):
+        finalise_journal(journal.journal)
+    assert journal.journal.exists()  # nothing lost

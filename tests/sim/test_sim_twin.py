@@ -215,3 +215,19 @@ def test_a_tick_that_leaves_the_joint_limits_is_flagged_and_gets_no_truth(tmp_pa
     joined = join_truth(Dataset(frame, DatasetMetadata(provenance={"generator": "test"})), truth)
     jq = joined.frame[HAND.q_columns].to_numpy()
     assert np.all(np.isnan(jq[:2])) and np.allclose(jq[2], truth.q[60].ravel())
+
+
+@pytest.mark.parametrize(
+    "field, value, needle",
+    [("format_version", 9, "'format_version' is 9"),
+     ("rate_hz", "fifty", "'rate_hz' is 'fifty'"),
+     ("control_period_s", 0, "'control_period_s' is 0")],
+)  # fmt: skip
+def test_a_truth_header_of_a_newer_format_or_a_bad_rate_is_named(tmp_path, field, value, needle):
+    path, _ = _truth_file(tmp_path)
+    lines = path.read_text().splitlines()
+    header = json.loads(lines[0])
+    header[field] = value
+    path.write_text("\n".join([json.dumps(header), *lines[1:]]) + "\n")
+    with pytest.raises(DatasetError, match=needle):
+        read_truth(path)

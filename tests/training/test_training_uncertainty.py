@@ -271,5 +271,15 @@ def test_cli_predict_writes_qstd_and_train_init_fine_tunes(tiny_run, tmp_path):
     assert cfg["network"] == TINY.to_dict()
     assert cfg["training"]["init"]["run"] == str(run)
     assert cfg["training"]["config"]["train"]["lr"] == PRESETS["finetune"].train.lr
+    # --model gives the schedule only: the run keeps the initial network's name, not the preset's
+    named = runner.invoke(
+        app,
+        ["train", str(csv), "--init", str(run), "--out", str(tmp_path / "ft2"), "--epochs", "1",
+         "--quiet", "--test-fraction", "0", "--model", "equal-finger"],
+    )  # fmt: skip
+    assert named.exit_code == 0, named.output
+    cfg2 = json.loads((tmp_path / "ft2" / "config.json").read_text())
+    assert cfg2["network"] == TINY.to_dict() and cfg2["name"] != "equal-finger"
+    assert cfg2["name"].endswith("-finetuned") and "note: --init" in named.output
     bad = runner.invoke(app, ["train", str(csv), "--init", "analytical", "--out", str(ft / "x")])
     assert bad.exit_code == 2 and "expected 'pretrained' or a run folder" in bad.output

@@ -268,8 +268,9 @@ def _check_metadata_hand(meta: DatasetMetadata, hand: Hand | None, source: str) 
 
 def _raise(issues: list[Issue], source: str) -> None:
     """One line: how many problems and the first; ``DatasetError.issues`` holds them all."""
-    if len(issues) == 1:
-        raise DatasetError(f"{source}: {issues[0]}", issues)
+    if len(issues) == 1:  # the issue names its file; the source only where it is another
+        first = str(issues[0])
+        raise DatasetError(first if first.startswith(str(source)) else f"{source}: {first}", issues)
     raise DatasetError(
         f"{source}: {len(issues)} problems with the dataset, the first: {issues[0]} "
         "(gripstate validate lists them all)",
@@ -430,6 +431,7 @@ def write_dataset(
 
     tmpdir = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
     try:
+        os.chmod(tmpdir, 0o777 & ~_umask())  # mkdtemp makes 0700; a dataset is a plain folder
         (tmpdir / "data").mkdir()
         _write_parquet(frame, tmpdir / "data" / "part-00000.parquet", meta_json)
         (tmpdir / METADATA_FILE).write_text(meta_json, encoding="utf-8")

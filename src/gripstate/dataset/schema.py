@@ -32,6 +32,7 @@ hand, sample rates, units and provenance. Units come from a fixed vocabulary
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass, field
 from typing import Any
@@ -56,6 +57,8 @@ __all__ = [
     "estimate_columns",
     "std_columns",
     "check_units",
+    "check_header_version",
+    "check_header_rate",
 ]
 
 FORMAT_NAME = "gripstate-dataset"
@@ -226,3 +229,23 @@ class DatasetMetadata:
             provenance=prov,
             format_version=version,
         )
+
+
+def check_header_version(header: dict, newest: int, where: str) -> None:
+    """Refuse a line file's header (a live journal, a twin's truth) whose
+    ``format_version`` is not an integer this gripstate reads (1 to ``newest``): a newer
+    writer's file may mean other things by the same fields."""
+    v = header.get("format_version", 1)
+    if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= newest:
+        raise DatasetError(
+            f"{where}: header field 'format_version' is {v!r}; this gripstate reads 1 to "
+            f"{newest} (a newer gripstate wrote it?)"
+        )
+
+
+def check_header_rate(header: dict, key: str, where: str) -> None:
+    """Refuse a header whose rate (Hz) or period (s) ``key`` is not a positive number."""
+    v = header.get(key)
+    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0
+    if not ok:
+        raise DatasetError(f"{where}: header field {key!r} is {v!r}; expected a positive number")

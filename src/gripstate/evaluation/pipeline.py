@@ -173,12 +173,19 @@ def std_info(est: Estimator) -> dict[str, Any]:
 _NOT_SAID = object()
 
 
-def _grasp_ids(dataset: Dataset, grasps: Sequence[str] | None) -> list[str]:
+def _grasp_ids(
+    dataset: Dataset, grasps: Sequence[str] | None, example_grasp: str | None = None
+) -> list[str]:
     ids = list(grasps) if grasps is not None else dataset.grasp_ids
     if not ids:
         raise ValueError("no grasps to evaluate")
     if len(set(ids)) != len(ids):
         raise ValueError("grasp ids to evaluate must be unique")
+    if example_grasp is not None and example_grasp not in ids:  # before any work, figures or not
+        raise ValueError(
+            f"example_grasp {example_grasp!r} is not among the {len(ids)} evaluated grasps "
+            f"(e.g. {ids[:3]})"
+        )
     return ids
 
 
@@ -258,7 +265,7 @@ def evaluate(
     named = _named(estimators)
     for name, est in named.items():
         check_hand(name, est, dataset)
-    ids = _grasp_ids(dataset, grasps)
+    ids = _grasp_ids(dataset, grasps, (config or EvaluationConfig()).example_grasp)
     batch = dataset.batch(ids)
     preds, stds, seconds = {}, {}, {}
     with Ticker(len(named), progress, "predict") as bar:
@@ -323,7 +330,7 @@ def evaluate_predictions(
     if not names:
         raise ValueError("evaluate needs at least one estimator")
     kinds = _kinds(names, {}, kinds)
-    ids = _grasp_ids(dataset, grasps)
+    ids = _grasp_ids(dataset, grasps, cfg.example_grasp)
     batch = dataset.batch(ids)
     if not batch.mask.any():
         raise ValueError(f"{dataset.source}: the evaluated grasps have no ground truth (q_*)")

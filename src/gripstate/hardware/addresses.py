@@ -39,7 +39,10 @@ class HostPort:
 def split_url(url: str, what: str, allowed_query: tuple[str, ...]) -> tuple[SplitResult, dict]:
     """``urlsplit`` plus checks of the query keys; errors name ``what`` and the redacted url."""
     shown = redact(url)
-    parts = urlsplit(url)
+    try:
+        parts = urlsplit(url)
+    except ValueError as e:  # "Invalid IPv6 URL", a bracketed host that is not an address
+        raise AddressError(f"{what} {shown!r}: {e} (an IPv6 host is written [ADDR])") from None
     if parts.fragment:
         raise AddressError(f"{what} {shown!r}: unexpected '#{parts.fragment}'")
     try:

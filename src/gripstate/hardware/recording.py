@@ -38,6 +38,8 @@ from gripstate.dataset.schema import (
     DEFAULT_UNITS,
     DatasetError,
     DatasetMetadata,
+    check_header_rate,
+    check_header_version,
     estimate_columns,
 )
 from gripstate.hand import Hand
@@ -369,6 +371,8 @@ def _parse_line(
             hand = Hand.from_dict(obj["hand"], source=f"{journal}: header field 'hand'")
         except (KeyError, ValueError) as e:
             raise DatasetError(f"{journal}, line 1: bad header ({e})") from None
+        check_header_version(obj, JOURNAL_VERSION, f"{journal}, line 1")
+        check_header_rate(obj, "rate_hz", f"{journal}, line 1")
         return obj, _Columns(hand)
     assert cols is not None
     if "event" in obj:

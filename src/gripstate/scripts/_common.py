@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import math
 import re
 from collections.abc import Iterator
 from pathlib import Path
@@ -20,7 +21,19 @@ RAY_ADDRESS_HELP = (
     "the run folders are written there."
 )
 
-__all__ = ["console", "user_errors", "redact", "check_data_rate", "os_error_line"]
+__all__ = [
+    "console",
+    "user_errors",
+    "redact",
+    "check_data_rate",
+    "os_error_line",
+    "check_resume_overwrite",
+    "fraction_below_one",
+    "finite_float",
+    "positive_float",
+    "non_negative_float",
+    "error_line",
+]
 
 # the temporary names the atomic writers use beside an output: ".NAME.tmp" and mkstemp's
 # ".NAME.XXXXXXXX.tmp"
@@ -44,6 +57,19 @@ def os_error_line(e: OSError) -> str:
     return f"{path}: {what}"
 
 
+# SQLAlchemy's pointer to its error pages, appended to every database error it raises
+_SQLA_BACKGROUND = re.compile(r"\s*\(Background on this error at: [^)]*\)")
+
+
+def error_line(e: BaseException | str) -> str:
+    """The one line shown for an expected error: secrets redacted (:func:`redact`), the
+    OS error's path named (:func:`os_error_line`), and a library's multi-line text (a
+    database driver's hint, a subprocess's output) folded onto one line."""
+    text = os_error_line(e) if isinstance(e, OSError) else str(e)
+    text = _SQLA_BACKGROUND.sub("", text)
+    return " ".join(redact(text).split())
+
+
 @contextlib.contextmanager
 def user_errors() -> Iterator[None]:
     """Turn expected errors (bad input) into a one-message exit with status 2."""
@@ -53,10 +79,10 @@ def user_errors() -> Iterator[None]:
     try:
         yield
     except (DatasetError, HandError, ValueError) as e:
-        console.print(f"[bold red]error:[/] {escape(redact(e))}", highlight=False)
+        console.print(f"[bold red]error:[/] {escape(error_line(e))}", highlight=False)
         raise typer.Exit(2) from None
     except OSError as e:  # unreadable input, unwritable output, a folder where a file goes
-        console.print(f"[bold red]error:[/] {escape(redact(os_error_line(e)))}", highlight=False)
+        console.print(f"[bold red]error:[/] {escape(error_line(e))}", highlight=False)
         raise typer.Exit(2) from None
 
 
@@ -68,3 +94,40 @@ def check_data_rate(estimator, dataset) -> None:
 
     check_sample_rate(estimator, dataset.metadata.sensor_rate_hz, f"{dataset.source} (metadata)")
     check_sample_rate(estimator, measured_rate_hz(dataset), f"{dataset.source} (its t column)")
+
+
+def check_resume_overwrite(resume: bool, overwrite: bool) -> None:
+    """Refuse ``--resume`` with ``--overwrite``: one continues what is in ``--out``, the other
+    deletes it, and neither may be guessed."""
+    if resume and overwrite:
+        raise ValueError(
+            "pass --resume (continue what --out holds) or --overwrite (replace it), not both"
+        )
+
+
+def fraction_below_one(value: float) -> float:
+    """Option callback: a finite fraction in [0, 1) (``--test-fraction``)."""
+    if value is not None and not (math.isfinite(value) and 0.0 <= value < 1.0):
+        raise typer.BadParameter(f"{value} is not a fraction in [0, 1)")
+    return value
+
+
+def finite_float(value: float | None) -> float | None:
+    """Option callback: refuse NaN and infinity (click's ranges let NaN through)."""
+    if value is not None and not math.isfinite(value):
+        raise typer.BadParameter(f"{value} is not a finite number")
+    return value
+
+
+def positive_float(value: float | None) -> float | None:
+    """Option callback: a finite number above 0 (a timeout, a rate)."""
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise typer.BadParameter(f"{value} is not a number above 0")
+    return value
+
+
+def non_negative_float(value: float | None) -> float | None:
+    """Option callback: a finite number of at least 0 (a time that may be zero)."""
+    if value is not None and not (math.isfinite(value) and value >= 0):
+        raise typer.BadParameter(f"{value} is not a number >= 0")
+    return value

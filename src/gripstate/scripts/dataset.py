@@ -13,7 +13,8 @@ from gripstate.scripts._common import console, user_errors
 def validate(
     path: Path = typer.Argument(..., help="Dataset folder, .parquet or .csv file."),
 ) -> None:
-    """Check a dataset against the gripstate format; list every violation."""
+    """Check a dataset against the gripstate format; list every violation (exit status 2 when
+    there is one, as for any other bad input)."""
     from gripstate.dataset.io import iter_issues
 
     with user_errors():
@@ -22,7 +23,7 @@ def validate(
         for i in issues:
             typer.echo(str(i), err=True)
         console.print(f"[bold red]{path}: {len(issues)} problem(s)[/]")
-        raise typer.Exit(1)
+        raise typer.Exit(2)
     console.print(f"[green]{path}: valid gripstate dataset[/]")
     _note_predictions(path)
 
@@ -55,10 +56,13 @@ def info(
     if as_json:
         typer.echo(json.dumps(summary, indent=2))
         return
+    from rich.console import Console
     from rich.table import Table
 
-    console.print(f"[bold]{path}[/]  hand {summary['hand']}, format v{summary['format_version']}")
-    console.print(
+    out = Console(soft_wrap=True)  # the summary is the command's output: standard output
+
+    out.print(f"[bold]{path}[/]  hand {summary['hand']}, format v{summary['format_version']}")
+    out.print(
         f"{summary['grasps']} grasps, {summary['objects']} objects, {summary['rows']} rows, "
         f"{summary['duration_s']['mean']:.2f} s per grasp on average; sensor rate "
         f"{summary['rates_hz']['sensors']} Hz (measured {summary['rates_hz']['measured']:.1f} Hz), "
@@ -67,8 +71,8 @@ def info(
     table = Table("column", "min", "max", "missing")
     for col, r in summary["columns"].items():
         table.add_row(col, f"{r['min']:.4g}", f"{r['max']:.4g}", f"{r['missing_fraction']:.1%}")
-    console.print(table)
-    console.print(f"missing ground truth: {summary['missing_ground_truth_fraction']:.1%} of values")
+    out.print(table)
+    out.print(f"missing ground truth: {summary['missing_ground_truth_fraction']:.1%} of values")
 
 
 def register(app: typer.Typer) -> None:

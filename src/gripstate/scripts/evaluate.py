@@ -7,7 +7,13 @@ from pathlib import Path
 
 import typer
 
-from gripstate.scripts._common import RAY_ADDRESS_HELP, check_data_rate, console, user_errors
+from gripstate.scripts._common import (
+    RAY_ADDRESS_HELP,
+    check_data_rate,
+    check_resume_overwrite,
+    console,
+    user_errors,
+)
 
 SPLIT_FILE = "split.json"
 
@@ -126,7 +132,7 @@ def evaluate(
     ),
     example_grasp: str = typer.Option(None, help="Grasp for Fig. 9 (default: median error)."),
     bootstrap: int = typer.Option(1000, help="Bootstrap resamples of whole grasps."),
-    seed: int = typer.Option(0, help="Seed of the bootstrap."),
+    seed: int = typer.Option(0, min=0, help="Seed of the bootstrap."),
     figures: bool = typer.Option(True, "--figures/--no-figures", help="Draw the figures."),
     overwrite: bool = typer.Option(
         False,
@@ -140,15 +146,21 @@ def evaluate(
         "--model presets) is retrained on each fold's training grasps and scored on its "
         "held-out grasps. 0: evaluate the given runs on one split.",
     ),
-    seeds: int = typer.Option(1, "--seeds", help="With --folds: training seeds (and partitions)."),
+    seeds: int = typer.Option(
+        1, "--seeds", min=1, help="With --folds: training seeds (and partitions)."
+    ),
     split_by_object: bool = typer.Option(
         False, "--split-by-object", help="With --folds: folds of whole objects."
     ),
     model: list[str] = typer.Option(
         [], "--model", "-m", help="With --folds: a network preset to train per fold (repeatable)."
     ),
-    epochs: int = typer.Option(None, help="With --folds: epochs per network (default: its own)."),
-    workers: int = typer.Option(1, help="With --folds: networks trained at once (processes)."),
+    epochs: int = typer.Option(
+        None, min=1, help="With --folds: epochs per network (default: its own)."
+    ),
+    workers: int = typer.Option(
+        1, min=1, help="With --folds: networks trained at once (processes)."
+    ),
     resume: bool = typer.Option(False, help="With --folds: continue an interrupted run in --out."),
     executor: str = typer.Option(
         "local",
@@ -331,6 +343,7 @@ def _cross_validate(
     from gripstate.training.config import load_config, preset
 
     with user_errors():
+        check_resume_overwrite(resume, overwrite)
         check_executor(executor, address)  # Ray missing: one line, before any work
         _check_crossval_folder(out, resume, overwrite, (data, *(runs or [])), delete=False)
         if kind:

@@ -28,7 +28,8 @@ def export(
     sample_rate: float = typer.Option(
         None,
         "--sample-rate",
-        help="Sample rate in Hz for the metadata (default: the run's record of its data).",
+        help="Sample rate in Hz for the metadata, for a run that does not record its data's "
+        "(default: the run's; another rate is refused).",
     ),
     opset: int = typer.Option(17, "--opset", help="ONNX opset (17 or later)."),
     overwrite: bool = typer.Option(
@@ -64,14 +65,20 @@ def export(
         from gripstate.estimators.networks.export import export_onnx, state_spec
 
         est = load_run(run_dir)
-        rate = sample_rate
+        recorded = (est.info.get("training") or {}).get("sensor_rate_hz")
+        rate = sample_rate if sample_rate is not None else recorded
         if rate is None:
-            rate = (est.info.get("training") or {}).get("sensor_rate_hz")
-            if rate is None:
-                raise ValueError(
-                    f"{run_dir}: the run does not record its data's sample rate (trained by "
-                    "an older gripstate); pass --sample-rate HZ"
-                )
+            raise ValueError(
+                f"{run_dir}: the run does not record its data's sample rate (trained by "
+                "an older gripstate); pass --sample-rate HZ"
+            )
+        if recorded is not None and abs(float(rate) - float(recorded)) > 1e-6 * float(recorded):
+            # a recurrent network's dynamics are its training rate's: another rate in the
+            # metadata would have a ROS node run it at the wrong rate without a word
+            raise ValueError(
+                f"--sample-rate {sample_rate:g}: {run_dir} was trained on {recorded:g} Hz data "
+                "and runs at that rate only (leave --sample-rate out)"
+            )
         path = export_onnx(est, out, sample_rate_hz=rate, opset=opset)
     state = ", ".join(s["input"] for s in state_spec(est))
     console.print(

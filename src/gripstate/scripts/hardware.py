@@ -17,7 +17,13 @@ from pathlib import Path
 import typer
 from rich.markup import escape
 
-from gripstate.scripts._common import console, os_error_line, redact
+from gripstate.scripts._common import (
+    console,
+    error_line,
+    non_negative_float,
+    positive_float,
+    redact,
+)
 
 DEFAULT_GRIPPER = "tcp://192.168.1.11:502"
 
@@ -32,7 +38,9 @@ GripperOpt = typer.Option(
     "-g",
     help="tcp://HOST[:PORT] (Modbus TCP) or rtu:///dev/ttyUSB0 (Modbus RTU, unit 9).",
 )
-TimeoutOpt = typer.Option(1.0, "--io-timeout", help="Modbus reply timeout, seconds.")
+TimeoutOpt = typer.Option(
+    1.0, "--io-timeout", callback=positive_float, help="Modbus reply timeout, seconds."
+)
 
 
 @contextlib.contextmanager
@@ -48,10 +56,10 @@ def hardware_errors() -> Iterator[None]:
     try:
         yield
     except (GripperError, DatasetError, ValueError, TimeoutError) as e:
-        console.print(f"[bold red]error:[/] {escape(redact(e))}", highlight=False)
+        console.print(f"[bold red]error:[/] {escape(error_line(e))}", highlight=False)
         raise typer.Exit(2) from None
     except OSError as e:
-        console.print(f"[bold red]error:[/] {escape(redact(os_error_line(e)))}", highlight=False)
+        console.print(f"[bold red]error:[/] {escape(error_line(e))}", highlight=False)
         raise typer.Exit(2) from None
 
 
@@ -199,7 +207,7 @@ def serve_sim_cmd(
     object_name: str | None = typer.Option(
         None, "--object", help="--physics: the object in front of the hand (or 'none')."
     ),
-    seed: int | None = typer.Option(None, help="--physics: the simulator seed (default 0)."),
+    seed: int | None = typer.Option(None, min=0, help="--physics: the simulator seed (default 0)."),
     taxels: str | None = typer.Option(
         None,
         "--taxels",
@@ -414,11 +422,13 @@ def live(
         help="Replace what an earlier `gripstate live` wrote at --record, --mcap or --out "
         "(anything else there is refused).",
     ),
-    duration: float | None = typer.Option(None, help="Stop after this many seconds."),
-    rate: float = typer.Option(50.0, help="Loop rate, Hz."),
+    duration: float | None = typer.Option(
+        None, callback=positive_float, help="Stop after this many seconds."
+    ),
+    rate: float = typer.Option(50.0, callback=positive_float, help="Loop rate, Hz."),
     out: Path | None = typer.Option(None, help="Write the JSON lines here instead of stdout."),
     object_name: str = typer.Option("unknown", "--object", help="Object name for the recording."),
-    baud: int = typer.Option(115200, help="Taxel board baud rate."),
+    baud: int = typer.Option(115200, min=1, help="Taxel board baud rate."),
     io_timeout: float = TimeoutOpt,
     mcap: Path | None = typer.Option(
         None, help="Also write ROS 2 joint states and contacts to this .mcap file (docs/ros.md)."
@@ -436,10 +446,14 @@ def live(
         "published, flagged) or stop (exit 2).",
     ),
     reconnect_timeout: float = typer.Option(
-        30.0, help="Retry a lost gripper or taxel board this long, seconds (0: give up at once)."
+        30.0,
+        callback=non_negative_float,
+        help="Retry a lost gripper or taxel board this long, seconds (0: give up at once).",
     ),
     reconnect_max_delay: float = typer.Option(
-        1.0, help="Longest wait between reconnection attempts (doubling from 0.05 s), seconds."
+        1.0,
+        callback=positive_float,
+        help="Longest wait between reconnection attempts (doubling from 0.05 s), seconds.",
     ),
 ) -> None:
     """Estimate joint angles live: gripper + taxels -> estimator -> JSON lines (50 Hz).
@@ -483,6 +497,10 @@ def live(
             reconnect_give_up_s=reconnect_timeout,
             reconnect_max_delay_s=max(reconnect_max_delay, 0.05),
         )
+        from gripstate.ros.conventions import LIMIT_POLICIES
+
+        if urdf_limits not in LIMIT_POLICIES:  # checked with or without --mcap/--foxglove
+            raise ValueError(f"--urdf-limits {urdf_limits!r}: expected one of {LIMIT_POLICIES}")
         if record is not None and record.exists() and not overwrite:
             raise ValueError(f"{record}: already exists (pass --overwrite)")
         if out is not None:

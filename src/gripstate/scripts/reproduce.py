@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from gripstate.scripts._common import RAY_ADDRESS_HELP, console, user_errors
+from gripstate.scripts._common import RAY_ADDRESS_HELP, check_resume_overwrite, console, user_errors
 
 
 def reproduce(
@@ -17,23 +17,23 @@ def reproduce(
     ),
     grasps_per_object: int = typer.Option(3, help="Simulated grasps per object."),
     fixed_objects: bool = typer.Option(False, help="Weld simulated objects in place."),
-    seed: int = typer.Option(0, help="Seed of simulation, split and training."),
+    seed: int = typer.Option(0, min=0, help="Seed of simulation, split and training."),
     models: str = typer.Option(
         "equal-finger,entire-hand,gripstate", help="Comma-separated network presets to train."
     ),
-    epochs: int | None = typer.Option(None, help="Epochs per network (default: 1000)."),
+    epochs: int | None = typer.Option(None, min=1, help="Epochs per network (default: 1000)."),
     tune_trials: int = typer.Option(0, "--tune", help="Optuna trials before training (0: none)."),
     split_by_object: bool = typer.Option(False, help="Test on objects unseen in training."),
-    workers: int = typer.Option(2, help="Simulation worker processes."),
+    workers: int = typer.Option(2, min=1, help="Simulation worker processes."),
     folds: int = typer.Option(
         0,
         "--folds",
         help="Cross-validate with K folds of whole grasps (objects with --split-by-object) "
         "instead of one 80/20 split; 0: the single split.",
     ),
-    seeds: int = typer.Option(1, "--seeds", help="With --folds: training seeds."),
+    seeds: int = typer.Option(1, "--seeds", min=1, help="With --folds: training seeds."),
     train_workers: int = typer.Option(
-        1, "--train-workers", help="With --folds: networks trained at once (processes)."
+        1, "--train-workers", min=1, help="With --folds: networks trained at once (processes)."
     ),
     executor: str = typer.Option(
         "local",
@@ -57,6 +57,7 @@ def reproduce(
     from gripstate.reproduce import reproduce as run
 
     with user_errors():
+        check_resume_overwrite(resume, overwrite)
         check_executor(executor, address)  # Ray missing: one line, before any work
         kwargs = dict(
             data=None if data is None else str(data),

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import typer
 
-from gripstate.scripts._common import console, user_errors
+from gripstate.scripts._common import check_resume_overwrite, console, user_errors
 
 
 def _config(
@@ -88,9 +88,9 @@ def simulate(
         "--fixed-objects/--free-objects",
         help="Weld the objects in place (the analytical model's view) [default: free].",
     ),
-    seed: int = typer.Option(None, help="The one seed of the dataset [default: 0]."),
+    seed: int = typer.Option(None, min=0, help="The one seed of the dataset [default: 0]."),
     workers: int = typer.Option(
-        1, help="Worker processes (or local Ray CPUs); the data does not depend on it."
+        1, min=1, help="Worker processes (or local Ray CPUs); the data does not depend on it."
     ),
     objects: str = typer.Option(None, help="Comma-separated object names (default: all 20)."),
     config_file: Path = typer.Option(
@@ -123,6 +123,7 @@ def simulate(
     from gripstate.sim.experiment import simulate_to
 
     with user_errors():
+        check_resume_overwrite(resume, overwrite)
         stored = stored_config(out) if resume and out.is_dir() else None
         cfg = _config(
             grasps_per_object,
@@ -170,7 +171,9 @@ def render(
     fixed_objects: bool = typer.Option(
         None, "--fixed-objects/--free-objects", help="Weld the object [default: free]."
     ),
-    seed: int = typer.Option(None, help="Seed of the dataset the grasp belongs to [default: 0]."),
+    seed: int = typer.Option(
+        None, min=0, help="Seed of the dataset the grasp belongs to [default: 0]."
+    ),
     objects: str = typer.Option(None, help="Comma-separated object names (default: all 20)."),
     camera: str = typer.Option("side", help="Scene camera: side or top."),
     fps: float = typer.Option(25.0, help="Frames per second of the output."),

@@ -7,7 +7,13 @@ from pathlib import Path
 
 import typer
 
-from gripstate.scripts._common import check_data_rate, console, user_errors
+from gripstate.scripts._common import (
+    check_data_rate,
+    check_resume_overwrite,
+    console,
+    fraction_below_one,
+    user_errors,
+)
 
 PREDICT_GENERATOR = "gripstate predict"
 
@@ -43,16 +49,19 @@ def train(
         "--config",
         help="JSON RunConfig (or a run folder / tune best.json) instead of a preset.",
     ),
-    epochs: int = typer.Option(None, "--epochs", help="Override the number of epochs."),
-    seed: int = typer.Option(None, "--seed", help="Override the training seed."),
+    epochs: int = typer.Option(None, "--epochs", min=1, help="Override the number of epochs."),
+    seed: int = typer.Option(None, "--seed", min=0, help="Override the training seed."),
     device: str = typer.Option(None, "--device", help="auto (GPU when present), cpu or cuda."),
     threads: int = typer.Option(
-        None, "--threads", help="torch CPU threads (default 1: robust when other jobs run)."
+        None, "--threads", min=1, help="torch CPU threads (default 1: robust when other jobs run)."
     ),
     test_fraction: float = typer.Option(
-        0.2, "--test-fraction", help="Grasps held out for testing (not trained on); 0 = none."
+        0.2,
+        "--test-fraction",
+        callback=fraction_below_one,
+        help="Grasps held out for testing (not trained on); 0 = none.",
     ),
-    split_seed: int = typer.Option(0, "--split-seed", help="Seed of the train/test split."),
+    split_seed: int = typer.Option(0, "--split-seed", min=0, help="Seed of the train/test split."),
     by_object: bool = typer.Option(False, "--by-object", help="Test on unseen objects."),
     resume: bool = typer.Option(False, "--resume", help="Continue an interrupted run in --out."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Delete an existing run in --out."),
@@ -64,6 +73,7 @@ def train(
     from gripstate.training import train as run_training
 
     with user_errors():
+        check_resume_overwrite(resume, overwrite)
         init_est = None
         if init is not None:
             from gripstate.estimators import load_estimator
@@ -79,7 +89,15 @@ def train(
         if init_est is not None:  # fine-tuning keeps the initial network
             import dataclasses
 
-            name = cfg.name if model or config else f"{init_est.name}-finetuned"
+            # --model / --config give only the schedule: the network is the initial one's, and
+            # so is the run's name (a run's name is read as its kind)
+            name = f"{init_est.name}-finetuned"
+            if (model or config) and model != "finetune" and cfg.network != init_est.config:
+                console.print(
+                    f"note: --init {init}: the network is {init_est.name}'s; {model or config} "
+                    f"gives the training schedule only; the run is {name}",
+                    highlight=False,
+                )
             cfg = dataclasses.replace(cfg, name=name, network=init_est.config)
         overrides = {
             k: v
@@ -284,8 +302,8 @@ def tune(
     dataset: Path = typer.Argument(..., help="Dataset folder, .parquet or .csv file."),
     out: Path = typer.Option(..., "--out", "-o", help="Tune folder (study.db, best.json)."),
     model: str = typer.Option("entire-hand", "--model", "-m", help="Preset to start from."),
-    trials: int = typer.Option(20, "--trials", help="Trials run by this worker."),
-    epochs: int = typer.Option(200, "--epochs", help="Epochs per trial."),
+    trials: int = typer.Option(20, "--trials", min=1, help="Trials run by this worker."),
+    epochs: int = typer.Option(200, "--epochs", min=1, help="Epochs per trial."),
     storage: str = typer.Option(
         None,
         "--storage",
@@ -297,9 +315,11 @@ def tune(
     hidden: str = typer.Option("16,256", "--hidden", help="min,max units per layer."),
     lr: str = typer.Option("1e-4,1e-2", "--lr", help="min,max learning rate."),
     weight_decay: str = typer.Option("1e-7,1e-3", "--weight-decay", help="min,max weight decay."),
-    seed: int = typer.Option(None, "--seed", help="Sampler seed (default: one per worker)."),
-    test_fraction: float = typer.Option(0.2, "--test-fraction", help="Grasps never tuned on."),
-    split_seed: int = typer.Option(0, "--split-seed", help="Seed of the train/test split."),
+    seed: int = typer.Option(None, "--seed", min=0, help="Sampler seed (default: one per worker)."),
+    test_fraction: float = typer.Option(
+        0.2, "--test-fraction", callback=fraction_below_one, help="Grasps never tuned on."
+    ),
+    split_seed: int = typer.Option(0, "--split-seed", min=0, help="Seed of the train/test split."),
     by_object: bool = typer.Option(
         False, "--by-object", help="Keep whole objects out of tuning (train --by-object's split)."
     ),

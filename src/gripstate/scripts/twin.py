@@ -16,7 +16,7 @@ from pathlib import Path
 
 import typer
 
-from gripstate.scripts._common import console, user_errors
+from gripstate.scripts._common import console, finite_float, user_errors
 
 
 def twin_join(
@@ -24,7 +24,9 @@ def twin_join(
     truth: Path = typer.Argument(..., help="The twin's truth file (serve-sim --physics --truth)."),
     out: Path = typer.Option(..., "--out", "-o", help="Dataset to write (folder, .parquet, .csv)."),
     offset: float = typer.Option(
-        0.0, help="Seconds added to each row's wall_time before the truth is looked up."
+        0.0,
+        callback=finite_float,
+        help="Seconds added to each row's wall_time before the truth is looked up.",
     ),
     overwrite: bool = typer.Option(False, help="Replace a dataset twin-join wrote."),
 ) -> None:

@@ -181,7 +181,12 @@ class ExperimentConfig:
         """Inverse of :meth:`to_dict`; unknown fields are an error naming them."""
         d = dict(d)
         if "objects" in d:
-            d["objects"] = tuple(str(x) for x in d["objects"])
+            objs = d["objects"]
+            if not isinstance(objs, (list, tuple)) or not all(isinstance(x, str) for x in objs):
+                raise ValueError(
+                    f"ExperimentConfig.objects: expected a list of object names, got {objs!r}"
+                )
+            d["objects"] = tuple(objs)
         if "physics" in d:
             d["physics"] = config_from_dict(PhysicsParams, d["physics"], "ExperimentConfig.physics")
         if "taxel" in d:

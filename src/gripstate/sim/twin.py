@@ -64,7 +64,15 @@ import numpy as np
 import pandas as pd
 
 from gripstate.dataset.io import Dataset
-from gripstate.dataset.schema import GRASP, OBJECT, TIME, DatasetError, DatasetMetadata
+from gripstate.dataset.schema import (
+    GRASP,
+    OBJECT,
+    TIME,
+    DatasetError,
+    DatasetMetadata,
+    check_header_rate,
+    check_header_version,
+)
 from gripstate.hand import ROBOTIQ_3F, Hand
 from gripstate.sensing import ZERO_SAMPLES, condition_grasp
 from gripstate.sim.experiment import ExperimentConfig, limit_violation, place_object, plan_grasps
@@ -507,6 +515,10 @@ def read_truth(path: str | os.PathLike[str], hand: Hand = ROBOTIQ_3F) -> Truth:
         raise DatasetError(
             f"{path}: the truth is of hand {header.get('hand')!r}, not {hand.name!r}"
         )
+    check_header_version(header, TRUTH_VERSION, f"{path}: line 1")
+    for key in ("rate_hz", "control_period_s"):
+        if key in header:  # both are written; an older file may lack the period
+            check_header_rate(header, key, f"{path}: line 1")
     body = lines[1:]
     for n, text in enumerate(body, start=2):
         if not text.strip():

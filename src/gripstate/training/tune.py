@@ -202,10 +202,22 @@ def tune(
 
     out = Path(out_dir)
     check_tune_folder(out)
-    out.mkdir(parents=True, exist_ok=True)
     worker = f"{socket.gethostname()}:{os.getpid()}"
     seed = tc.seed if tc.seed is not None else random.SystemRandom().randrange(2**31)
-    study = open_study(tc, out, seed)
+    if tc.storage is not None:  # a server's study: the folder only once it is open
+        study = open_study(tc, out, seed)
+        out.mkdir(parents=True, exist_ok=True)
+    else:  # the SQLite file lives in the folder; a failure leaves no empty folders behind
+        made = [p for p in (out, *out.parents) if not p.exists()]
+        out.mkdir(parents=True, exist_ok=True)
+        try:
+            study = open_study(tc, out, seed)
+        except TuneError:
+            for folder in made:  # innermost first
+                if any(folder.iterdir()):
+                    break
+                folder.rmdir()
+            raise
     ids = list(train_grasps) if train_grasps is not None else dataset.grasp_ids
     base = preset(tc.model, epochs=tc.epochs)
     device = resolve_device(base.train.device)

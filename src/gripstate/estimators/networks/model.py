@@ -14,6 +14,7 @@ With ``uncertainty`` the last layer has 2 * O outputs: the mean and the log-vari
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -187,7 +188,8 @@ class Normalisation:
         xs = x[x_valid]
         x_mean, x_std = xs.mean(0), xs.std(0)
         yf = y.reshape(-1, y.shape[-1])
-        with np.errstate(invalid="ignore"):
+        with warnings.catch_warnings():  # a joint with no ground truth: NaN, replaced below
+            warnings.simplefilter("ignore", RuntimeWarning)
             y_mean, y_std = np.nanmean(yf, 0), np.nanstd(yf, 0)
         y_mean = np.nan_to_num(y_mean, nan=0.0)
         y_std = np.nan_to_num(y_std, nan=1.0)

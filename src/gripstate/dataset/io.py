@@ -90,6 +90,15 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
 
 
 def _umask() -> int:
+    """The process's umask. Linux shows it in /proc; elsewhere it is read by setting it, which
+    for an instant gives a file another thread creates no mask at all."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
     mask = os.umask(0)
     os.umask(mask)
     return mask

@@ -13,8 +13,10 @@ from gripstate.scripts._common import console, user_errors
 def validate(
     path: Path = typer.Argument(..., help="Dataset folder, .parquet or .csv file."),
 ) -> None:
-    """Check a dataset against the gripstate format; list every violation (exit status 2 when
-    there is one, as for any other bad input)."""
+    """Check a dataset against the gripstate format; list every violation.
+
+    Exit status 0 for a valid dataset, 2 when there is a violation (as for any bad input).
+    """
     from gripstate.dataset.io import iter_issues
 
     with user_errors():

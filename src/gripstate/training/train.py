@@ -10,6 +10,7 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
+import math
 import shutil
 import time
 from collections.abc import Callable
@@ -521,8 +522,12 @@ class _Progress:
             self.p.update(self.task, completed=epoch)
             return
         self._t = now
-        val = s.history["val_mae_rad"][-1] if s.history["val_mae_rad"] else float("nan")
-        info = f"loss {loss:.4g}  val MAE {val:.4f} rad  best {s.best_mae_rad:.4f}@{s.best_epoch}"
+        vals = s.history["val_mae_rad"]
+        info = f"loss {loss:.4g}"
+        if vals and math.isfinite(vals[-1]):  # nothing to show before the first validation
+            info += f"  val MAE {vals[-1]:.4f} rad"
+        if s.best_epoch >= 0 and math.isfinite(s.best_mae_rad):
+            info += f"  best {s.best_mae_rad:.4f}@{s.best_epoch}"
         self.p.update(self.task, completed=epoch, info=info)
 
     def close(self) -> None:

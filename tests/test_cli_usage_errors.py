@@ -63,7 +63,15 @@ def _one_line(result, *needles: str) -> str:
      (["live", "-t", "none", "--baud", "-1"], ["'--baud'"]),
      (["live", "-t", "none", "--rate", "0"], ["'--rate'"]),
      (["live", "-t", "none", "--reconnect-timeout", "nan"], ["'--reconnect-timeout'"]),
-     (["live", "-t", "none", "--reconnect-max-delay", "-5"], ["'--reconnect-max-delay'"])],
+     (["live", "-t", "none", "--reconnect-max-delay", "-5"], ["'--reconnect-max-delay'"]),
+     (["render", "--out", "o", "--fps", "nan"], ["'--fps'"]),
+     (["render", "--out", "o", "--speed", "0"], ["'--speed'"]),
+     (["import", "rec", "--out", "o", "--rate", "0"], ["'--rate'"]),
+     (["import", "rec", "--out", "o", "--max-gap", "-1"], ["'--max-gap'"]),
+     (["label", "rec", "--frames", "rec", "--camera", "rec", "--tags", "rec", "--out", "o",
+       "--max-gap-ms", "-5"], ["'--max-gap-ms'"]),
+     (["gripper", "activate", "--timeout", "nan"], ["'--timeout'"]),
+     (["gripper", "move", "100", "--timeout", "-1"], ["'--timeout'"])],
 )  # fmt: skip
 def test_a_value_out_of_range_names_its_option_before_any_work(tmp_path, args, needles):
     args = [str(tmp_path / a) if a in ("d", "r", "t", "s", "e", "rec", "truth", "o") else a

@@ -48,6 +48,11 @@ def test_tags_render_pngs_refuses_images_already_there(tmp_path):
     mine.write_bytes(b"my photo")
     _one_error_line(runner.invoke(app, ["tags", "render", "--out", str(out)]), "--overwrite")
     assert mine.read_bytes() == b"my photo"
+    # --overwrite replaces the images tags render wrote, never a file of the user's
+    result = runner.invoke(app, ["tags", "render", "--out", str(out), "--overwrite"])
+    _one_error_line(result, "not a tag image gripstate wrote")
+    assert mine.read_bytes() == b"my photo"
+    mine.unlink()
     result = runner.invoke(app, ["tags", "render", "--out", str(out), "--overwrite"])
     assert result.exit_code == 0, result.output
     assert mine.read_bytes().startswith(b"\x89PNG") and sorted(p.name for p in out.iterdir()) == (

@@ -114,15 +114,23 @@ def _messages(s: Session) -> list[tuple[str, str, int, object]]:
     return out
 
 
-def write_ros2_bag(s: Session, path: Path, storage: str = "mcap") -> Path:
-    """A ROS 2 bag folder written by ``rosbags.rosbag2.Writer``."""
+def write_ros2_bag(
+    s: Session, path: Path, storage: str = "mcap", late_copy_ns: int | None = None
+) -> Path:
+    """A ROS 2 bag folder written by ``rosbags.rosbag2.Writer``; ``late_copy_ns``: each
+    topic's last message once more, that long after (a clock that jumped)."""
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     store = typestore()
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+    messages = _messages(s)
+    if late_copy_ns is not None:
+        last = {m[0]: m for m in messages}  # topic -> its last message
+        messages += [(tp, ty, t + late_copy_ns, msg) for tp, ty, t, msg in last.values()]
+        messages.sort(key=lambda x: x[2])
     with Writer(path, version=9, storage_plugin=plugin) as w:
         conns = {}
-        for topic, typ, t, msg in _messages(s):
+        for topic, typ, t, msg in messages:
             if topic not in conns:
                 conns[topic] = w.add_connection(topic, typ, typestore=store)
             w.write(conns[topic], t, store.serialize_cdr(msg, typ))

@@ -156,3 +156,19 @@ def test_a_corrupt_or_empty_bag_is_one_line(tmp_path) -> None:
         w.add_connection("/Robotiq3FGripperRobotInput", ROBOTIQ_INPUT, typestore=typestore())
     with pytest.raises(BagError, match="topic /Robotiq3FGripperRobotInput holds no messages"):
         import_bag(empty)
+
+
+def test_a_clock_jump_in_the_bag_is_a_gap_not_a_grid_of_billions_of_rows(session, tmp_path):
+    # each topic's last message again ten years later: the rows in between have no data and
+    # were built anyway (117 GiB); now rows exist only where the messages are
+    ten_years_ns = 10 * 365 * 86400 * 10**9
+    plain = lib.write_ros2_bag(session, tmp_path / "plain")
+    jumped = lib.write_ros2_bag(session, tmp_path / "jumped", late_copy_ns=ten_years_ns)
+    a, _ = import_bag(plain, BagImportConfig())
+    b, meta = import_bag(jumped, BagImportConfig())
+    assert len(a) <= len(b) <= len(a) + 1  # the late pair may make one row of its own
+    cols = [c for c in a.columns if c not in ("grasp", "object")]
+    assert np.array_equal(
+        a[cols].to_numpy(float), b[cols].head(len(a)).to_numpy(float), equal_nan=True
+    )
+    assert meta.provenance["rows_dropped"] > 10**9  # the gap is counted, not materialised

@@ -414,7 +414,23 @@ def write_dataset(
         the path written.
     """
     path = Path(path)
-    if (path.exists() or (_writes_file(path) and _sidecar(path).exists())) and not overwrite:
+    if _writes_file(path):
+        # X.parquet and X.csv share X.meta.json: writing one beside the other would give the
+        # other this dataset's metadata (its rate, units and provenance)
+        twins = [path.with_suffix(x) for x in (".parquet", ".csv") if x != path.suffix]
+        twin = next((t for t in twins if t.exists()), None)
+        if twin is not None:
+            raise DatasetError(
+                f"{path}: {twin.name} is beside it, and both would share the metadata file "
+                f"{_sidecar(path).name}; refusing to write (nothing was changed: choose "
+                "another name)"
+            )
+        if not path.exists() and _sidecar(path).exists() and not overwrite:
+            raise DatasetError(
+                f"{_sidecar(path)}: already exists (the metadata file {path.name} is written "
+                "with; pass --overwrite to replace it)"
+            )
+    if path.exists() and not overwrite:
         raise DatasetError(f"{path}: already exists (pass overwrite=True / --overwrite)")
     check_replaceable(path, metadata.provenance.get("generator"))
     if validate:

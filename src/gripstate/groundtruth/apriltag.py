@@ -346,7 +346,13 @@ def load_layout(path: str | os.PathLike[str], hand: Hand) -> TagLayout:
     path = Path(path)
     if not path.is_file():
         raise LayoutError(f"{path}: no such tag layout file")
-    text = path.read_text(encoding="utf-8")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise LayoutError(
+            f"{path}: not a text file (byte {e.start} is not UTF-8); expected a JSON or TOML "
+            "tag layout"
+        ) from None
     try:
         if path.suffix.lower() == ".toml":
             d = tomllib.loads(text)
@@ -359,19 +365,32 @@ def load_layout(path: str | os.PathLike[str], hand: Hand) -> TagLayout:
     return TagLayout.from_dict(d, hand, source=str(path))
 
 
-def save_layout(layout: TagLayout, path: str | os.PathLike[str], overwrite: bool = False) -> Path:
-    """Write ``layout`` as JSON atomically; ``overwrite`` replaces only a tag layout file."""
+def save_layout(
+    layout: TagLayout,
+    path: str | os.PathLike[str],
+    overwrite: bool = False,
+    replace_calibrated: bool = True,
+) -> Path:
+    """Write ``layout`` as JSON atomically; ``overwrite`` replaces only a tag layout file, and
+    without ``replace_calibrated`` only an uncalibrated one (``tags init`` must not reset the
+    offsets ``tags calibrate`` measured)."""
     path = Path(path)
     if path.exists() and not overwrite:
-        raise LayoutError(f"{path}: already exists (pass overwrite=True / --overwrite)")
+        raise LayoutError(f"{path}: already exists (pass --overwrite to replace it)")
     if path.exists():
         try:
-            load_layout(path, layout.hand)
+            old = load_layout(path, layout.hand)
         except LayoutError as e:
             raise LayoutError(
                 f"{path}: exists and is not a tag layout ({e}); refusing to replace it (nothing "
                 "was changed)"
             ) from None
+        if not replace_calibrated and old.calibration:
+            raise LayoutError(
+                f"{path}: a calibrated tag layout (its offsets were measured by tags "
+                "calibrate); refusing to replace it with an uncalibrated one (nothing was "
+                "changed: choose another --out)"
+            )
     atomic_write_text(path, json.dumps(layout.to_dict(), indent=2) + "\n")
     return path
 

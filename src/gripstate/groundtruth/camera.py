@@ -218,23 +218,44 @@ def load_camera(path: str | os.PathLike[str]) -> Camera:
         d = json.loads(path.read_text(encoding="utf-8"))
     except json.JSONDecodeError as e:
         raise CalibrationError(f"{path}: not valid JSON ({e.msg} at line {e.lineno})") from None
+    except UnicodeDecodeError as e:
+        raise CalibrationError(
+            f"{path}: not a text file (byte {e.start} is not UTF-8); expected a camera "
+            "calibration JSON"
+        ) from None
     return Camera.from_dict(d, source=str(path))
 
 
-def save_camera(camera: Camera, path: str | os.PathLike[str], overwrite: bool = False) -> Path:
+#: ``provenance.tool`` of a calibration made from board images (``gripstate calibrate``).
+CALIBRATE_TOOL = "gripstate.groundtruth.camera.calibrate_from_images"
+
+
+def save_camera(
+    camera: Camera,
+    path: str | os.PathLike[str],
+    overwrite: bool = False,
+    replaces_tool: str | None = None,
+) -> Path:
     """Write ``camera`` as JSON atomically; refuses to replace a file unless ``overwrite``, and
-    even then replaces only a camera calibration (anything else there is left as it is)."""
+    even then replaces only a camera calibration (anything else there is left as it is) and,
+    with ``replaces_tool``, only one whose ``provenance.tool`` is that (the same command's)."""
     path = Path(path)
     if path.exists() and not overwrite:
-        raise CalibrationError(f"{path}: already exists (pass overwrite=True / --overwrite)")
+        raise CalibrationError(f"{path}: already exists (pass --overwrite to replace it)")
     if path.exists():
         try:
-            load_camera(path)
+            old = load_camera(path)
         except CalibrationError as e:
             raise CalibrationError(
                 f"{path}: exists and is not a camera calibration ({e}); refusing to replace it "
                 "(nothing was changed)"
             ) from None
+        made_by = old.provenance.get("tool") or old.provenance.get("source") or "unknown"
+        if replaces_tool is not None and made_by != replaces_tool:
+            raise CalibrationError(
+                f"{path}: a camera calibration made by {made_by!r}, not by this command; "
+                "refusing to replace it (nothing was changed: choose another --out)"
+            )
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(path, json.dumps(camera.to_dict(), indent=2) + "\n")
     return path
@@ -409,23 +430,23 @@ def calibrate_from_images(
 
     folder = Path(folder)
     obj_pts, img_pts, used, size, first, total, unreadable = [], [], [], None, "", 0, []
-    for name, img in read_images(folder, max_views, what="calibration images"):
+    for image, img in read_images(folder, max_views, what="calibration images"):
         total += 1
         if img is None:
-            unreadable.append(Path(name).name)
+            unreadable.append(Path(image).name)
             continue
         if size is None:
-            size, first = (img.shape[1], img.shape[0]), Path(name).name
+            size, first = (img.shape[1], img.shape[0]), Path(image).name
         elif (img.shape[1], img.shape[0]) != size:
             raise CalibrationError(
-                f"{name}: image is {img.shape[1]}x{img.shape[0]} px, the first image "
+                f"{image}: image is {img.shape[1]}x{img.shape[0]} px, the first image "
                 f"{first} is {size[0]}x{size[1]} px; all must match"
             )
         found = _find_board(img, board)
         if found is not None:
             obj_pts.append(found[0])
             img_pts.append(found[1])
-            used.append(Path(name).name)
+            used.append(Path(image).name)
     if len(used) < min_views:
         raise CalibrationError(
             f"{folder}: the {board.kind} board ({board.cols}x{board.rows} squares) was found "
@@ -458,7 +479,7 @@ def calibrate_from_images(
         name=name,
         rms_reprojection_px=float(rms),
         provenance={
-            "tool": "gripstate.groundtruth.camera.calibrate_from_images",
+            "tool": CALIBRATE_TOOL,
             "images": str(folder),
             "views_used": used,
             "views_total": total,

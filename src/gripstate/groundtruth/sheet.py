@@ -119,10 +119,36 @@ def save_tag_sheet(
     """Write :func:`tag_sheet` as a PDF (vector, exact size), atomically."""
     path = Path(path)
     if path.exists() and not overwrite:
-        raise LayoutError(f"{path}: already exists (pass overwrite=True / --overwrite)")
+        raise LayoutError(f"{path}: already exists (pass --overwrite to replace it)")
+    if path.exists() and not is_tag_sheet(path):
+        raise LayoutError(
+            f"{path}: exists and is not a tag sheet gripstate wrote; refusing to replace it "
+            "(nothing was changed: choose another --out)"
+        )
     fig = tag_sheet(layout, page)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp.pdf")
-    fig.savefig(tmp, format="pdf", metadata={"Title": f"{layout.hand.name} AprilTag sheet"})
-    os.replace(tmp, path)
+    try:
+        fig.savefig(
+            tmp,
+            format="pdf",
+            metadata={"Title": f"{layout.hand.name} AprilTag sheet", "Creator": SHEET_CREATOR},
+        )
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
     return path
+
+
+#: The PDF ``Creator`` of a tag sheet: how an earlier sheet is known before it is replaced.
+SHEET_CREATOR = "gripstate tags render"
+
+
+def is_tag_sheet(path: str | os.PathLike[str]) -> bool:
+    """Whether ``path`` is a PDF that :func:`save_tag_sheet` wrote (its Creator entry)."""
+    try:
+        with open(path, "rb") as f:
+            data = f.read(1 << 22)
+    except OSError:
+        return False
+    return data.startswith(b"%PDF") and f"({SHEET_CREATOR})".encode() in data

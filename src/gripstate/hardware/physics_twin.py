@@ -414,6 +414,10 @@ class PhysicsTwinServer:
             self._server.start()
         except BaseException:
             self._close_outputs()
+            if self.truth is not None and self.truth_path is not None:
+                # nothing ran: a header-only truth file would only block the next start
+                Path(self.truth_path).unlink(missing_ok=True)
+                self.truth = None
             raise
         self._thread = threading.Thread(target=self._pace, name="physics-twin", daemon=True)
         self._thread.start()

@@ -286,8 +286,21 @@ def import_bag(
     # ---- rows at rate_hz over the status messages -----------------------------------------
     t0 = int(g_series.t_ns[0])
     period_ns = 1e9 / config.rate_hz
-    n_rows = int(math.floor((g_series.t_ns[-1] - t0) / period_ns + 1e-9)) + 1
-    row_ns = t0 + np.round(np.arange(n_rows) * period_ns).astype(np.int64)
+    n_grid = int(math.floor((g_series.t_ns[-1] - t0) / period_ns + 1e-9)) + 1
+    # Rows only where the status messages come at most max_gap_s apart: rows inside a longer
+    # gap have no motor position and are dropped anyway, and a clock jump in the bag (years)
+    # must not make a grid of billions of rows. Same grid, same kept rows.
+    ts = g_series.t_ns
+    cut = np.flatnonzero(np.diff(ts) > config.max_gap_s * 1e9)
+    pieces = []
+    for a, b in zip(np.r_[ts[0], ts[cut + 1]], np.r_[ts[cut], ts[-1]], strict=True):
+        k0 = math.ceil((a - t0) / period_ns - 1e-9)
+        k1 = math.floor((b - t0) / period_ns + 1e-9)
+        if k1 >= k0:
+            pieces.append(np.arange(k0, k1 + 1))
+    k_rows = np.concatenate(pieces) if pieces else np.zeros(0, dtype=np.int64)
+    n_rows = len(k_rows)
+    row_ns = t0 + np.round(k_rows * period_ns).astype(np.int64)
 
     def onto_rows(series: _Series, max_gap_s: float) -> np.ndarray:
         # relative seconds keep float64 exact to well below a microsecond
@@ -307,7 +320,7 @@ def import_bag(
         else np.full((n_rows, len(hand.q_columns)), np.nan)
     )
     keep = np.isfinite(g).all(axis=1) & np.isfinite(c_rows).all(axis=1)
-    dropped = int(n_rows - keep.sum())
+    dropped = int(n_grid - keep.sum())  # the grid's rows without data, gaps included
     row_ns, g, scissor, c_rows, q = row_ns[keep], g[keep], scissor[keep], c_rows[keep], q[keep]
     if len(row_ns) == 0:
         raise BagError(

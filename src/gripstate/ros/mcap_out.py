@@ -107,7 +107,13 @@ class McapSink:
         self.provenance = dict(provenance or {})
         self.part = self.path.with_name(self.path.name + ".part")
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.part, "wb")  # noqa: SIM115 - closed in close()
+        try:  # exclusive: a .part there is a killed session's file to recover, or a user's
+            self._file = open(self.part, "xb")  # noqa: SIM115 - closed in close()
+        except FileExistsError:
+            raise ValueError(
+                f"{self.part}: already exists (the partial file of a session that was killed? "
+                "`mcap recover` restores it; or move it away); nothing was changed"
+            ) from None
         self._writer = Writer(self._file, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
         from importlib.metadata import version
 
@@ -163,6 +169,15 @@ class McapSink:
         self._file.close()
         os.replace(self.part, self.path)
 
+    def abort(self) -> None:
+        """Stop without a file: close and delete the partial ``FILE.part`` (``path`` is left
+        as it was). For outputs that are worthless unfinished (``gripstate predict``)."""
+        if self._closed:
+            return
+        self._closed = True
+        self._file.close()
+        self.part.unlink(missing_ok=True)
+
     def __enter__(self) -> McapSink:
         return self
 
@@ -205,7 +220,8 @@ def write_predictions_mcap(
         else:
             starts[gid] = int(round(offset * 1e9))
             offset += float(t[grasps == gid].max()) + gap_s
-    with McapSink(path, hand, **sink_args) as sink:
+    sink = McapSink(path, hand, **sink_args)
+    try:
         for i in range(len(frame)):
             t_ns = starts[grasps[i]] + int(round(t[i] * 1e9))
             sink.write_sample(
@@ -215,4 +231,8 @@ def write_predictions_mcap(
                 None if std is None else std[i],
                 None if scissor is None else float(scissor[i]),
             )
-        return sink.encoder.summary()
+    except BaseException:  # Ctrl-C, SIGTERM (predict ends it like Ctrl-C), a write error
+        sink.abort()
+        raise
+    sink.close()
+    return sink.encoder.summary()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import math
 import re
 from collections.abc import Iterator
@@ -33,6 +34,7 @@ __all__ = [
     "positive_float",
     "non_negative_float",
     "error_line",
+    "sigterm_interrupts",
 ]
 
 # the temporary names the atomic writers use beside an output: ".NAME.tmp" and mkstemp's
@@ -52,6 +54,13 @@ def os_error_line(e: OSError) -> str:
     if m:
         path = path.with_name(m["name"])
     what = e.strerror or str(e)
+    if e.errno in (errno.EEXIST, errno.ENOTDIR):
+        # an output under a regular file (foo.txt/out): name that file, not "File exists"
+        blocker = next((a for a in (path, *path.parents) if a.is_file()), None)
+        if blocker == path:
+            return f"{path}: is a file, where a folder is needed (the output goes under it)"
+        if blocker is not None:
+            return f"{blocker}: is a file, where the output {path} needs a folder"
     if e.filename2 is not None:
         return f"{path} -> {e.filename2}: {what}"
     return f"{path}: {what}"
@@ -131,3 +140,25 @@ def non_negative_float(value: float | None) -> float | None:
     if value is not None and not (math.isfinite(value) and value >= 0):
         raise typer.BadParameter(f"{value} is not a number >= 0")
     return value
+
+
+@contextlib.contextmanager
+def sigterm_interrupts() -> Iterator[None]:
+    """While inside, SIGTERM ends the command like Ctrl-C (``timeout``, systemd and ROS 2
+    launch send it): the command's own clean-up runs (finished work kept, partial outputs
+    removed)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)

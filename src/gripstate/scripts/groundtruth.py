@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 
 import typer
 
-from gripstate.scripts._common import console, user_errors
+from gripstate.scripts._common import console, positive_float, sigterm_interrupts, user_errors
 
 if TYPE_CHECKING:
     import numpy as np
@@ -43,7 +43,12 @@ def calibrate(
     overwrite: bool = typer.Option(False, help="Replace an existing output file."),
 ) -> None:
     """Calibrate one camera (cv2.calibrateCamera) from board images (a folder or a video)."""
-    from gripstate.groundtruth.camera import BoardSpec, calibrate_from_images, save_camera
+    from gripstate.groundtruth.camera import (
+        CALIBRATE_TOOL,
+        BoardSpec,
+        calibrate_from_images,
+        save_camera,
+    )
 
     with user_errors():  # the ground-truth errors are ValueErrors
         spec = BoardSpec(board, cols, rows, square_mm / 1000, marker_mm / 1000, dictionary)
@@ -52,7 +57,7 @@ def calibrate(
         cam = calibrate_from_images(
             images, spec, name=name or out.stem, world_image=world_image, max_views=max_views
         )
-        save_camera(cam, out, overwrite=overwrite)
+        save_camera(cam, out, overwrite=overwrite, replaces_tool=CALIBRATE_TOOL)
     views = cam.provenance["views_used"]
     console.print(
         f"[green]{out}[/]: {cam.image_size[0]}x{cam.image_size[1]} px, fx {cam.K[0, 0]:.1f} "
@@ -70,13 +75,17 @@ def label(
     out: Path = typer.Option(..., "--out", help="Labelled dataset to write."),
     frames2: Path | None = typer.Option(None, "--frames2", help="Camera 2 frames."),
     camera2: Path | None = typer.Option(None, "--camera2", help="Camera 2 calibration JSON."),
-    max_gap_ms: float = typer.Option(50.0, help="Longest frame interval interpolated, ms."),
+    max_gap_ms: float = typer.Option(
+        50.0, callback=positive_float, help="Longest frame interval interpolated, ms."
+    ),
     sync_tol_ms: float = typer.Option(1000 / 60, help="Two cameras' frames fused within, ms."),
     max_dropout_frames: int = typer.Option(
         0, help="Unseen frames tolerated before a finger's sequence ends (0 = seed paper)."
     ),
     time_offset_ms: float = typer.Option(0.0, help="Added to every frame time, ms."),
-    fps: float | None = typer.Option(None, help="Frame rate for videos/images without times."),
+    fps: float | None = typer.Option(
+        None, callback=positive_float, help="Frame rate for videos/images without times."
+    ),
     rule: str = typer.Option(
         "finger",
         help="finger: a finger counts as seen when all its joints are (seed paper); "
@@ -228,8 +237,26 @@ def tags_init(
     from gripstate.hand import ROBOTIQ_3F
 
     with user_errors():  # the ground-truth errors are ValueErrors
-        save_layout(default_layout(ROBOTIQ_3F, tag_size_mm / 1000), out, overwrite)
+        save_layout(
+            default_layout(ROBOTIQ_3F, tag_size_mm / 1000), out, overwrite, replace_calibrated=False
+        )
     console.print(f"[green]{out}[/]: default layout for {ROBOTIQ_3F.name}, offsets uncalibrated")
+
+
+#: The PNG ``Software`` text of a printable tag image: how an earlier one is known.
+TAG_PNG_SOFTWARE = "gripstate tags render"
+#: Highest --dpi of the tag PNGs (a photo printer's 4800 dpi, with room).
+MAX_TAG_DPI = 10000
+
+
+def _is_tag_png(path: Path) -> bool:
+    from PIL import Image
+
+    try:
+        with Image.open(path) as im:
+            return im.format == "PNG" and im.info.get("Software") == TAG_PNG_SOFTWARE
+    except OSError:
+        return False
 
 
 @tags_app.command("render")
@@ -243,7 +270,7 @@ def tags_render(
     overwrite: bool = typer.Option(False, help="Replace an existing PDF or tag images."),
 ) -> None:
     """Printable tags: a PDF sheet at exact size (ids, scale bar, cut marks) or one PNG per tag."""
-    from gripstate.groundtruth.apriltag import default_layout, load_layout, tag_image
+    from gripstate.groundtruth.apriltag import default_layout, load_layout
     from gripstate.hand import ROBOTIQ_3F
 
     with user_errors():  # the ground-truth errors are ValueErrors
@@ -257,7 +284,6 @@ def tags_render(
                 "(actual size) and check the 50 mm scale bar"
             )
             return
-        from PIL import Image
 
         if dpi < 72:
             raise ValueError(f"--dpi {dpi}: expected at least 72")
@@ -268,27 +294,52 @@ def tags_render(
 
         if out.exists() and not out.is_dir():
             raise ValueError(f"{out}: exists and is not a folder (a folder of PNGs, or sheet.pdf)")
+        if dpi > MAX_TAG_DPI:
+            raise ValueError(f"--dpi {dpi}: expected at most {MAX_TAG_DPI} (a printer's)")
         there = [png(t) for t in layout.tags if png(t).exists()]
         if there and not overwrite:  # the tag images of an earlier run, or files of that name
             raise ValueError(
                 f"{there[0]}: already exists ({len(there)} of the {len(layout.tags)} tag images "
                 "are there; pass --overwrite to replace them)"
             )
+        theirs = [p for p in there if not _is_tag_png(p)]
+        if theirs:  # a file of the same name that tags render did not write
+            raise ValueError(
+                f"{theirs[0]}: exists and is not a tag image gripstate wrote; refusing to "
+                "replace it (nothing was changed: choose another --out)"
+            )
         out.mkdir(parents=True, exist_ok=True)
-        from gripstate.dataset.io import atomic_output
+        from PIL.PngImagePlugin import PngInfo
 
-        for t in layout.tags:
-            size_m = layout.size_of(t.id)
-            px_per_bit = max(1, round(size_m / 0.0254 * dpi / 8))
-            img = tag_image(t.id, px_per_bit=px_per_bit, margin_bits=1)
-            with atomic_output(png(t)) as tmp:  # PNG pHYs keeps the print size
-                Image.fromarray(img).save(tmp, format="PNG", dpi=(dpi, dpi))
-    printed = 8 * px_per_bit / dpi * 25.4
+        info = PngInfo()
+        info.add_text("Software", TAG_PNG_SOFTWARE)
+        with sigterm_interrupts():  # no half-written temporary file on SIGTERM
+            _write_tag_pngs(layout, png, dpi, info)
+    printed = 8 * layout_px_per_bit(layout, dpi) / dpi * 25.4
     console.print(
         f"[green]{out}[/]: {len(layout.tags)} tags; print at {dpi} dpi, no scaling (black "
         f"square {printed:.2f} mm for the last one, a whole number of dots; for the exact size "
         "use --out sheet.pdf)"
     )
+
+
+def layout_px_per_bit(layout, dpi: int) -> int:  # noqa: ANN001 - a TagLayout
+    """Pixels per tag bit of the last tag at ``dpi`` (a whole number of dots)."""
+    return max(1, round(layout.size_of(layout.tags[-1].id) / 0.0254 * dpi / 8))
+
+
+def _write_tag_pngs(layout, png, dpi: int, info) -> None:  # noqa: ANN001
+    from PIL import Image
+
+    from gripstate.dataset.io import atomic_output
+    from gripstate.groundtruth.apriltag import tag_image
+
+    for t in layout.tags:
+        size_m = layout.size_of(t.id)
+        px_per_bit = max(1, round(size_m / 0.0254 * dpi / 8))
+        img = tag_image(t.id, px_per_bit=px_per_bit, margin_bits=1)
+        with atomic_output(png(t)) as tmp:  # PNG pHYs keeps the print size
+            Image.fromarray(img).save(tmp, format="PNG", dpi=(dpi, dpi), pnginfo=info)
 
 
 @tags_app.command("calibrate")
@@ -382,6 +433,8 @@ def _parse_pose(specs: list[str], hand: Hand) -> np.ndarray:
     import numpy as np
 
     q = np.zeros((hand.n_fingers, hand.n_joints))
+    lo, hi = np.degrees(hand.lower_rad()), np.degrees(hand.upper_rad())  # (F, J) deg
+    given: set[str] = set()
     for spec in specs:
         finger, _, values = spec.rpartition(":")
         try:
@@ -390,10 +443,22 @@ def _parse_pose(specs: list[str], hand: Hand) -> np.ndarray:
             raise ValueError(f"--pose-deg {spec!r}: expected numbers like '3,0,-3'") from None
         if len(v) != hand.n_joints:
             raise ValueError(f"--pose-deg {spec!r}: expected {hand.n_joints} angles")
-        if finger:
-            q[hand.finger_names.index(hand.finger(finger.strip()).name)] = v
-        else:
-            q[:] = v
+        if not np.isfinite(v).all():
+            raise ValueError(f"--pose-deg {spec!r}: expected finite angles")
+        name = hand.finger(finger.strip()).name if finger else "*"
+        if name in given:
+            raise ValueError(f"--pose-deg {spec!r}: finger {name} is given twice")
+        given.add(name)
+        rows = [hand.finger_names.index(name)] if finger else list(range(hand.n_fingers))
+        for i in rows:
+            q[i] = v
+            out = np.flatnonzero((q[i] < lo[i] - 1e-9) | (q[i] > hi[i] + 1e-9))
+            if out.size:
+                j = int(out[0])
+                raise ValueError(
+                    f"--pose-deg {spec!r}: joint {j + 1} of finger {hand.finger_names[i]} is "
+                    f"{q[i, j]:g} deg, outside its limits {lo[i, j]:.1f}..{hi[i, j]:.1f} deg"
+                )
     return q
 
 
@@ -446,7 +511,27 @@ def render_tag_rig(
     extrinsics) and ``tags.json``: the layout with its offsets calibrated from frame 0 of the
     first grasp at the simulator's joint angles there (the paper's known-pose calibration with a
     perfect protractor). Tags not seen in that frame are left out of the layout (listed).
+    A render that fails (or is stopped) in a new or empty folder leaves nothing behind.
     """
+    _check_rig_folder(out, overwrite)
+    fresh = not out.exists() or not any(out.iterdir())  # a failure then leaves nothing behind
+    try:
+        return _render_tag_rig(out, config, grasps, params, max_frames)
+    except BaseException:
+        if fresh and out.is_dir():
+            import shutil
+
+            for entry in out.iterdir():
+                if entry.name in RIG_ENTRIES and entry.is_dir():
+                    shutil.rmtree(entry)
+                elif entry.name in RIG_ENTRIES:
+                    entry.unlink()
+            if not any(out.iterdir()):
+                out.rmdir()
+        raise
+
+
+def _render_tag_rig(out: Path, config: object, grasps, params, max_frames) -> dict:  # noqa: ANN001
     import cv2
     import numpy as np
 
@@ -461,7 +546,6 @@ def render_tag_rig(
     from gripstate.hand import ROBOTIQ_3F
     from gripstate.sim.tagged import CAMERAS, render_tagged_experiment, tag_ids
 
-    _check_rig_folder(out, overwrite)
     info = render_tagged_experiment(out, config, params, grasps, max_frames=max_frames)
     cams = []
     for name in CAMERAS:
@@ -510,7 +594,16 @@ def render_tags_command(  # noqa: ANN001 - the render command's options, passed 
     params = TagRigParams(width=width, height=height, fps=fps, exposure_s=exposure_ms / 1000,
                           noise_grey=noise, codec=codec)  # fmt: skip
     which = [int(g) if g.isdigit() else g for g in grasp.split(",")] if grasp != "all" else None
-    info = render_tag_rig(out, cfg, which, params, max_frames, overwrite)
+    try:
+        with sigterm_interrupts():  # stopped by SIGTERM: cleaned up like Ctrl-C
+            info = render_tag_rig(out, cfg, which, params, max_frames, overwrite)
+    except ValueError as e:
+        if "calibration at the known pose" not in str(e) or width * height >= 1280 * 720:
+            raise
+        raise ValueError(  # at a small image the tags are too few pixels to detect
+            f"{e} (at {width}x{height} px the tags may be too small to detect: try --width "
+            "1280 --height 720)"
+        ) from None
     left = info["tags_left_out"]
     left = f"; tags not seen at calibration: {left}" if left else ""
     console.print(

@@ -154,7 +154,9 @@ def status_cmd(
 def activate_cmd(
     gripper: str = GripperOpt,
     mode: str = typer.Option("basic", help="Grasping mode: basic, pinch, wide or scissor."),
-    timeout: float = typer.Option(20.0, help="Seconds to wait for the activation to finish."),
+    timeout: float = typer.Option(
+        20.0, callback=positive_float, help="Seconds to wait for the activation to finish."
+    ),
     io_timeout: float = TimeoutOpt,
 ) -> None:
     """Reset and activate the gripper (the fingers move: keep the hand clear)."""
@@ -173,7 +175,9 @@ def move_cmd(
         None, help="A, B, C (one finger, individual control) or S (scissor); default all."
     ),
     wait: bool = typer.Option(True, help="Wait until the fingers stop and print the status."),
-    timeout: float = typer.Option(10.0, help="Seconds to wait with --wait."),
+    timeout: float = typer.Option(
+        10.0, callback=positive_float, help="Seconds to wait with --wait."
+    ),
     io_timeout: float = TimeoutOpt,
 ) -> None:
     """Move all fingers (or one) to a position; the gripper must be activated."""

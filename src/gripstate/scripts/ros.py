@@ -9,7 +9,7 @@ from pathlib import Path
 
 import typer
 
-from gripstate.scripts._common import console, user_errors
+from gripstate.scripts._common import console, positive_float, user_errors
 
 
 def import_cmd(
@@ -29,12 +29,14 @@ def import_cmd(
         None, help="sensor_msgs/JointState ground truth in URDF conventions (default: none)."
     ),
     joint_prefix: str = typer.Option("", help="URDF joint prefix of those joint states."),
-    rate: float = typer.Option(50.0, help="Row rate, Hz."),
+    rate: float = typer.Option(50.0, callback=positive_float, help="Row rate, Hz."),
     max_gap: float = typer.Option(
-        0.1, help="Longest interval between status/taxel messages interpolated, s."
+        0.1,
+        callback=positive_float,
+        help="Longest interval between status/taxel messages interpolated, s.",
     ),
     truth_max_gap: float = typer.Option(
-        0.1, help="Longest interval between joint states interpolated, s."
+        0.1, callback=positive_float, help="Longest interval between joint states interpolated, s."
     ),
     segment: bool = typer.Option(
         True, "--segment/--no-segment", help="Split grasps where the hand is back open (as live)."

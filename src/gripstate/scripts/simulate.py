@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
-from collections.abc import Iterator
 from pathlib import Path
 
 import typer
 
-from gripstate.scripts._common import check_resume_overwrite, console, user_errors
+from gripstate.scripts._common import (
+    check_resume_overwrite,
+    console,
+    positive_float,
+    sigterm_interrupts,
+    user_errors,
+)
 
 
 def _config(
@@ -56,26 +60,6 @@ def _config(
     except ValueError as e:
         where = f"{config_file}: " if config_file is not None else ""
         raise ValueError(f"{where}{e}") from None
-
-
-@contextlib.contextmanager
-def _sigterm_interrupts() -> Iterator[None]:
-    """While inside, SIGTERM ends the run like Ctrl-C (finished grasps are already on disk)."""
-    import signal
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def stop(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGTERM, stop)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 def simulate(
@@ -137,7 +121,7 @@ def simulate(
         )
         start = time.perf_counter()
         try:
-            with _sigterm_interrupts():
+            with sigterm_interrupts():
                 path = simulate_to(
                     cfg,
                     out,
@@ -176,10 +160,14 @@ def render(
     ),
     objects: str = typer.Option(None, help="Comma-separated object names (default: all 20)."),
     camera: str = typer.Option("side", help="Scene camera: side or top."),
-    fps: float = typer.Option(25.0, help="Frames per second of the output."),
+    fps: float = typer.Option(
+        25.0, callback=positive_float, help="Frames per second of the output."
+    ),
     width: int = typer.Option(480, help="Image width, pixels."),
     height: int = typer.Option(360, help="Image height, pixels."),
-    speed: float = typer.Option(1.0, help="Simulated seconds per second of video."),
+    speed: float = typer.Option(
+        1.0, callback=positive_float, help="Simulated seconds per second of video."
+    ),
     tags: bool = typer.Option(
         False,
         "--tags",

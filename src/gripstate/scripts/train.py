@@ -12,6 +12,7 @@ from gripstate.scripts._common import (
     check_resume_overwrite,
     console,
     fraction_below_one,
+    sigterm_interrupts,
     user_errors,
 )
 
@@ -183,7 +184,8 @@ def predict(
             ds = ds.subset(_split_ids(run_dir, grasps, ds.grasp_ids))
         batch = ds.batch()
         if out.suffix == ".mcap":  # ROS 2 joint states, see gripstate.ros.mcap_out
-            _predict_mcap(ds, batch, est, out, overwrite, str(dataset), grasps, urdf_limits)
+            with sigterm_interrupts():  # a killed predict leaves no FILE.mcap.part behind
+                _predict_mcap(ds, batch, est, out, overwrite, str(dataset), grasps, urdf_limits)
             return
         std = None
         if hasattr(est, "predict_with_std"):

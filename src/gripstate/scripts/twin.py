@@ -41,9 +41,14 @@ def twin_join(
             check_replaceable(out, JOIN_GENERATOR)
         ds = load_dataset(recording)
         joined = join_truth(ds, read_truth(truth, ds.hand), offset_s=offset)
-        write_dataset(joined.frame, out, joined.metadata, overwrite=overwrite)
         q = joined.frame[ds.hand.q_columns].to_numpy()
         have = int(np.isfinite(q).all(axis=1).sum())
+        if have == 0:  # another session's truth, or clocks apart: nothing joined is no dataset
+            raise ValueError(
+                f"{truth}: no row of {recording} falls within the truth's ticks (by wall "
+                "time): is it this session's truth file? (--offset shifts the rows' times)"
+            )
+        write_dataset(joined.frame, out, joined.metadata, overwrite=overwrite)
         console.print(
             f"[green]{out}[/]: {len(q)} rows, {have} with the twin's truth "
             f"({100.0 * have / max(len(q), 1):.1f} %)",

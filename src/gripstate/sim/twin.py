@@ -503,8 +503,14 @@ def read_truth(path: str | os.PathLike[str], hand: Hand = ROBOTIQ_3F) -> Truth:
         raise FileNotFoundError(f"{path}: no such truth file")
     F, J, S = hand.n_fingers, hand.n_joints, hand.n_sensors
     times, ts, qs, gs, rows, adcs, valid = [], [], [], [], [], [], []
-    with path.open(encoding="utf-8") as f:
-        lines = f.read().split("\n")
+    try:
+        with path.open(encoding="utf-8") as f:
+            lines = f.read().split("\n")
+    except UnicodeDecodeError as e:
+        raise DatasetError(
+            f"{path}: not a text file (byte {e.start} is not UTF-8); expected the JSON lines "
+            "of a twin's truth (serve-sim --physics --truth)"
+        ) from None
     try:
         header = json.loads(lines[0])
     except ValueError:
@@ -529,6 +535,8 @@ def read_truth(path: str | os.PathLike[str], hand: Hand = ROBOTIQ_3F) -> Truth:
             if n == len(lines) or (n == len(lines) - 1 and not lines[-1]):
                 break  # the last line, cut in half
             raise DatasetError(f"{path}: line {n}: not a JSON object") from None
+        if not isinstance(obj, dict):
+            raise DatasetError(f"{path}: line {n}: not a JSON object (got {type(obj).__name__})")
         if "command" in obj:
             continue
         try:

@@ -72,6 +72,13 @@ def import_cmd(
         path = write_dataset(frame, out, meta, overwrite=overwrite)
     n_grasps = frame["grasp"].nunique()
     dropped = meta.provenance["rows_dropped"]
+    if joint_state_topic is not None and not frame[meta.hand.q_columns].notna().any().any():
+        console.print(  # the data is written; its ground truth is missing, and should be said
+            f"warning: no joint state on {joint_state_topic} lies within the status messages' "
+            "time span: every q_* is NaN (are the joint states stamped on another clock, e.g. "
+            "sim time? the import uses their header stamps)",
+            highlight=False,
+        )
     console.print(
         f"[green]{path}[/]: {len(frame)} rows at {rate:g} Hz, {n_grasps} grasp(s) from {bag}"
         + (f" ({dropped} rows without motor or contact data dropped)" if dropped else ""),

@@ -657,7 +657,13 @@ def truth_dataset(
         keep &= tt <= end_time + 1e-9
     idx = np.flatnonzero(keep)
     if idx.size < 2:
-        raise DatasetError("twin truth: fewer than 2 taxel samples in the requested time span")
+        span = f"{tt[0]:.3f}..{tt[-1]:.3f}" if tt.size else "none"
+        want = f"{start_time if start_time is not None else '-'}..{end_time or '-'}"
+        raise DatasetError(
+            "twin truth: fewer than 2 taxel samples in the "
+            f"requested time span (Unix s {want}; the truth's samples span {span}): is it this "
+            "session's truth?"
+        )
     first = int(idx[0])
     pre = max(0, first - (ZERO_SAMPLES - 1))
     adc = truth.adc[pre : idx[-1] + 1]

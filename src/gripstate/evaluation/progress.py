@@ -40,7 +40,10 @@ class Ticker:
 
     def tick(self, description: str = "") -> None:
         if self._bar is not None and self._task is not None:
-            self._bar.update(self._task, advance=1, description=description)
+            done = self._bar.tasks[0].completed + 1
+            if done > self.total:  # a step the estimate left out (a figure drawn only when
+                self.total = int(done)  # the estimators give a std): never "14/13"
+            self._bar.update(self._task, advance=1, description=description, total=self.total)
 
     def __exit__(
         self,

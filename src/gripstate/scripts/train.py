@@ -183,7 +183,7 @@ def predict(
         if grasps != "all":
             ds = ds.subset(_split_ids(run_dir, grasps, ds.grasp_ids))
         batch = ds.batch()
-        if out.suffix == ".mcap":  # ROS 2 joint states, see gripstate.ros.mcap_out
+        if out.suffix.lower() == ".mcap":  # ROS 2 joint states, see gripstate.ros.mcap_out
             with sigterm_interrupts():  # a killed predict leaves no FILE.mcap.part behind
                 _predict_mcap(ds, batch, est, out, overwrite, str(dataset), grasps, urdf_limits)
             return

@@ -134,7 +134,7 @@ def test_known_pose_angles_are_finite_within_the_limits_and_given_once():
 
     q = _parse_pose(["3,0,-3", "A:4,0,-4"], ROBOTIQ_3F)
     assert q[0].tolist() == [4, 0, -4] and q[1].tolist() == [3, 0, -3]
-    for specs, match in ((["nan,0,0"], "finite"), (["1000,0,0"], "outside its limits"),
+    for specs, match in ((["nan,0,0"], "finite"), (["1000,0,0"], "beyond its limits"),
                          (["A:3,0,-3", "A:4,0,-4"], "given twice")):  # fmt: skip
         with pytest.raises(ValueError, match=match):
             _parse_pose(specs, ROBOTIQ_3F)
@@ -168,3 +168,31 @@ def test_a_truth_file_with_a_line_that_is_not_an_object_is_named(tmp_path):
     path.write_text(json.dumps(header) + "\nnull\n")
     with pytest.raises(DatasetError, match="line 2: not a JSON object"):
         read_truth(path, ROBOTIQ_3F)
+
+
+def test_live_refuses_a_leftover_mcap_part_before_it_opens_anything(tmp_path):
+    part = tmp_path / "x.mcap.part"
+    part.write_text("a killed session's file")
+    args = ["live", "--gripper", "tcp://127.0.0.1:1", "--taxels", "none", "--mcap",
+            str(tmp_path / "x.mcap"), "--record", str(tmp_path / "rec"), "--out",
+            str(tmp_path / "o.jsonl")]  # fmt: skip
+    _one_line(runner.invoke(app, args), "x.mcap.part: already exists")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.mcap.part"]  # no journal, no --out
+
+
+def test_a_camera_file_whose_provenance_is_text_is_not_replaced_by_calibrate(tmp_path):
+    from gripstate.groundtruth.camera import (
+        CALIBRATE_TOOL,
+        CalibrationError,
+        Camera,
+        save_camera,
+    )
+
+    K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+    cam = Camera(K, np.zeros(5), (640, 480), name="c", provenance={"tool": CALIBRATE_TOOL})
+    path = save_camera(cam, tmp_path / "c.json")
+    d = json.loads(path.read_text())
+    d["provenance"] = "measured by hand"
+    path.write_text(json.dumps(d))
+    with pytest.raises(CalibrationError, match="made by 'unknown'"):
+        save_camera(cam, path, overwrite=True, replaces_tool=CALIBRATE_TOOL)

@@ -172,3 +172,25 @@ def test_a_clock_jump_in_the_bag_is_a_gap_not_a_grid_of_billions_of_rows(session
         a[cols].to_numpy(float), b[cols].head(len(a)).to_numpy(float), equal_nan=True
     )
     assert meta.provenance["rows_dropped"] > 10**9  # the gap is counted, not materialised
+
+
+@pytest.mark.parametrize("rate_hz", [30.0, 50.0, 60.0, 100.0])
+def test_row_indices_hold_every_row_the_full_grid_gives_a_value(rate_hz) -> None:
+    from gripstate.dataset.align import align_to_rows
+    from gripstate.ros.bags import row_indices
+
+    rng = np.random.default_rng(int(rate_hz))
+    period_ns = 1e9 / rate_hz
+    max_gap_ns = 0.1e9
+    for _ in range(20):
+        # messages on the row grid, off it, and with gaps longer than max_gap
+        k = np.sort(rng.choice(400, size=120, replace=False))
+        t = np.round(k * period_ns).astype(np.int64) + rng.choice([0, 0, 3_000_000], size=120)
+        t = np.unique(t)
+        grid = np.round(np.arange(int((t[-1] - t[0]) / period_ns) + 1) * period_ns)
+        full = np.isfinite(
+            align_to_rows((t - t[0]) / 1e9, np.ones((len(t), 1)), grid / 1e9, max_gap_ns / 1e9)
+        )[:, 0]
+        built = row_indices(t, period_ns, max_gap_ns)
+        assert set(np.flatnonzero(full)) <= set(built.tolist())  # no row with data is lost
+        assert len(built) <= len(grid)

@@ -117,7 +117,7 @@ def test_killed_run_keeps_finished_grasps_and_resumes_to_the_same_data(tmp_path,
     rc = proc.wait(timeout=30)
     log = log_path.read_text(errors="replace")
     if sig == signal.SIGTERM:
-        assert rc == 130 and "--resume" in log, log
+        assert rc == 143 and "--resume" in log, log  # 128 + SIGTERM: stopped, not Ctrl-C
     else:
         assert rc == -9
     deadline = time.monotonic() + 10  # workers die with the parent

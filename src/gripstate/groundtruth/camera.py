@@ -250,7 +250,8 @@ def save_camera(
                 f"{path}: exists and is not a camera calibration ({e}); refusing to replace it "
                 "(nothing was changed)"
             ) from None
-        made_by = old.provenance.get("tool") or old.provenance.get("source") or "unknown"
+        prov = old.provenance if isinstance(old.provenance, dict) else {}
+        made_by = prov.get("tool") or prov.get("source") or "unknown"
         if replaces_tool is not None and made_by != replaces_tool:
             raise CalibrationError(
                 f"{path}: a camera calibration made by {made_by!r}, not by this command; "

@@ -250,6 +250,28 @@ def _joint_states(bag: _Bag, topic: str, m: conventions.RosJointMap) -> _Series:
     return series
 
 
+def row_indices(t_ns: np.ndarray, period_ns: float, max_gap_ns: float) -> np.ndarray:
+    """The rows ``k`` (row time ``t_ns[0] + round(k * period_ns)``) that can have data: those
+    inside a run of messages ``t_ns`` (sorted, ns) at most ``max_gap_ns`` apart, and one more
+    on each side of a run (a row's time is rounded to the ns, so a message exactly on it may
+    lie just outside the exact grid's span). Rows in longer gaps have no value and are never
+    built, so a clock that jumps (years) does not make a grid of billions of rows.
+
+    Returns:
+        (R,) sorted unique row indices into the full grid ``0 .. n_grid - 1``.
+    """
+    t0 = int(t_ns[0])
+    n_grid = int(math.floor((t_ns[-1] - t0) / period_ns + 1e-9)) + 1
+    cut = np.flatnonzero(np.diff(t_ns) > max_gap_ns)
+    pieces = []
+    for a, b in zip(np.r_[t_ns[0], t_ns[cut + 1]], np.r_[t_ns[cut], t_ns[-1]], strict=True):
+        k0 = max(0, math.ceil((a - t0) / period_ns) - 1)
+        k1 = min(n_grid - 1, math.floor((b - t0) / period_ns) + 1)
+        if k1 >= k0:
+            pieces.append(np.arange(k0, k1 + 1))
+    return np.unique(np.concatenate(pieces)) if pieces else np.zeros(0, dtype=np.int64)
+
+
 def import_bag(
     path: str | Path, config: BagImportConfig | None = None, hand: Hand = ROBOTIQ_3F
 ) -> tuple[pd.DataFrame, DatasetMetadata]:
@@ -287,18 +309,8 @@ def import_bag(
     t0 = int(g_series.t_ns[0])
     period_ns = 1e9 / config.rate_hz
     n_grid = int(math.floor((g_series.t_ns[-1] - t0) / period_ns + 1e-9)) + 1
-    # Rows only where the status messages come at most max_gap_s apart: rows inside a longer
-    # gap have no motor position and are dropped anyway, and a clock jump in the bag (years)
-    # must not make a grid of billions of rows. Same grid, same kept rows.
-    ts = g_series.t_ns
-    cut = np.flatnonzero(np.diff(ts) > config.max_gap_s * 1e9)
-    pieces = []
-    for a, b in zip(np.r_[ts[0], ts[cut + 1]], np.r_[ts[cut], ts[-1]], strict=True):
-        k0 = math.ceil((a - t0) / period_ns - 1e-9)
-        k1 = math.floor((b - t0) / period_ns + 1e-9)
-        if k1 >= k0:
-            pieces.append(np.arange(k0, k1 + 1))
-    k_rows = np.concatenate(pieces) if pieces else np.zeros(0, dtype=np.int64)
+    # rows only where the status messages are (row_indices); rows_dropped counts the grid
+    k_rows = row_indices(g_series.t_ns, period_ns, config.max_gap_s * 1e9)
     n_rows = len(k_rows)
     row_ns = t0 + np.round(k_rows * period_ns).astype(np.int64)
 

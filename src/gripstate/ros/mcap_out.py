@@ -171,9 +171,8 @@ class McapSink:
 
     def abort(self) -> None:
         """Stop without a file: close and delete the partial ``FILE.part`` (``path`` is left
-        as it was). For outputs that are worthless unfinished (``gripstate predict``)."""
-        if self._closed:
-            return
+        as it was; also after a :meth:`close` that failed before its rename). For outputs that
+        are worthless unfinished (``gripstate predict``)."""
         self._closed = True
         self._file.close()
         self.part.unlink(missing_ok=True)
@@ -220,8 +219,9 @@ def write_predictions_mcap(
         else:
             starts[gid] = int(round(offset * 1e9))
             offset += float(t[grasps == gid].max()) + gap_s
-    sink = McapSink(path, hand, **sink_args)
+    sink = None
     try:
+        sink = McapSink(path, hand, **sink_args)
         for i in range(len(frame)):
             t_ns = starts[grasps[i]] + int(round(t[i] * 1e9))
             sink.write_sample(
@@ -231,8 +231,9 @@ def write_predictions_mcap(
                 None if std is None else std[i],
                 None if scissor is None else float(scissor[i]),
             )
+        sink.close()
     except BaseException:  # Ctrl-C, SIGTERM (predict ends it like Ctrl-C), a write error
-        sink.abort()
+        if sink is not None:
+            sink.abort()  # after a failed close too: its .part is not a finished file
         raise
-    sink.close()
     return sink.encoder.summary()

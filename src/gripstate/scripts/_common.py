@@ -146,19 +146,29 @@ def non_negative_float(value: float | None) -> float | None:
 def sigterm_interrupts() -> Iterator[None]:
     """While inside, SIGTERM ends the command like Ctrl-C (``timeout``, systemd and ROS 2
     launch send it): the command's own clean-up runs (finished work kept, partial outputs
-    removed)."""
+    removed), and the exit status is 143 (128 + SIGTERM), as a stop, not 130 (Ctrl-C)."""
     import signal
     import threading
 
     if threading.current_thread() is not threading.main_thread():
         yield
         return
+    got: list[int] = []
 
     def stop(signum: int, frame: object) -> None:
+        got.append(signum)
         raise KeyboardInterrupt
 
     previous = signal.signal(signal.SIGTERM, stop)
     try:
         yield
+    except KeyboardInterrupt:
+        if got:
+            raise typer.Exit(128 + signal.SIGTERM) from None
+        raise
+    except typer.Exit as e:  # a command that ended its Ctrl-C path with exit 130 itself
+        if got and e.exit_code == 130:
+            raise typer.Exit(128 + signal.SIGTERM) from None
+        raise
     finally:
         signal.signal(signal.SIGTERM, previous)

@@ -433,7 +433,12 @@ def _parse_pose(specs: list[str], hand: Hand) -> np.ndarray:
     import numpy as np
 
     q = np.zeros((hand.n_fingers, hand.n_joints))
-    lo, hi = np.degrees(hand.lower_rad()), np.degrees(hand.upper_rad())  # (F, J) deg
+    from gripstate.dataset.schema import JOINT_LIMIT_MARGIN_RAD
+
+    # (F, J) deg, with the dataset contract's margin beyond the limits (a protractor's -0.3)
+    margin = np.degrees(JOINT_LIMIT_MARGIN_RAD)
+    lo = np.degrees(hand.lower_rad()) - margin
+    hi = np.degrees(hand.upper_rad()) + margin
     given: set[str] = set()
     for spec in specs:
         finger, _, values = spec.rpartition(":")
@@ -457,7 +462,8 @@ def _parse_pose(specs: list[str], hand: Hand) -> np.ndarray:
                 j = int(out[0])
                 raise ValueError(
                     f"--pose-deg {spec!r}: joint {j + 1} of finger {hand.finger_names[i]} is "
-                    f"{q[i, j]:g} deg, outside its limits {lo[i, j]:.1f}..{hi[i, j]:.1f} deg"
+                    f"{q[i, j]:g} deg, beyond its limits {lo[i, j]:.1f}..{hi[i, j]:.1f} deg (with "
+                    "the dataset's margin)"
                 )
     return q
 

@@ -509,6 +509,19 @@ def live(
             raise ValueError(f"{record}: already exists (pass --overwrite)")
         if out is not None:
             _check_lines_output(out, overwrite)
+        if mcap is not None:  # before the journal and --out are opened: nothing left behind
+            from gripstate.ros.mcap_out import check_mcap_replaceable
+
+            part = mcap.with_name(mcap.name + ".part")
+            if part.exists():
+                raise ValueError(
+                    f"{part}: already exists (the partial file of a session that was killed? "
+                    "`mcap recover` restores it; or move it away); nothing was changed"
+                )
+            if mcap.exists() and not overwrite:
+                raise ValueError(f"{mcap}: already exists (pass --overwrite)")
+            if mcap.exists():
+                check_mcap_replaceable(mcap)
         if record is not None and journal_path(record).exists():
             raise ValueError(
                 f"{journal_path(record)}: the journal of an unfinished recording is in the way; "

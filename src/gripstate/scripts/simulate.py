@@ -120,8 +120,8 @@ def simulate(
             episodes,
         )
         start = time.perf_counter()
-        try:
-            with sigterm_interrupts():
+        with sigterm_interrupts():  # SIGTERM: the same message, exit 143
+            try:
                 path = simulate_to(
                     cfg,
                     out,
@@ -133,12 +133,12 @@ def simulate(
                     address=address,
                     part_grasps=part_grasps,
                 )
-        except KeyboardInterrupt:
-            console.print(
-                f"[yellow]stopped[/]: the finished grasps are in {out}; continue with "
-                f"gripstate simulate --out {out} --resume"
-            )
-            raise typer.Exit(130) from None
+            except KeyboardInterrupt:
+                console.print(
+                    f"[yellow]stopped[/]: the finished grasps are in {out}; continue with "
+                    f"gripstate simulate --out {out} --resume"
+                )
+                raise typer.Exit(130) from None
     rand = cfg.randomize.name if cfg.randomize is not None else "none"
     console.print(
         f"[green]wrote {path}[/]: {cfg.n_grasps} grasps in {time.perf_counter() - start:.1f} s "

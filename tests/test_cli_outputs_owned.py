@@ -159,6 +159,30 @@ def test_a_physics_twin_that_cannot_start_leaves_no_truth_file(tmp_path):
     assert not truth.exists()  # so the next start is not refused
 
 
+def test_a_physics_twin_that_cannot_start_keeps_the_truth_it_was_to_overwrite(tmp_path):
+    from gripstate.hardware.physics_twin import PhysicsTwinServer
+    from gripstate.sim.twin import TRUTH_FORMAT, TwinConfig
+
+    truth = tmp_path / "truth.jsonl"
+    earlier = json.dumps({"format": TRUTH_FORMAT, "format_version": 1}) + "\n" + "{}\n" * 5
+    truth.write_text(earlier)
+    busy = socket.socket()
+    busy.bind(("127.0.0.1", 0))
+    busy.listen()
+    try:
+        server = PhysicsTwinServer(
+            TwinConfig(object_name="soda_can"), port=busy.getsockname()[1], truth_path=truth,
+            overwrite=True,
+        )  # fmt: skip
+        with pytest.raises(Exception):  # noqa: B017, PT011 - the port is taken
+            server.start()
+    finally:
+        busy.close()
+    assert truth.read_text() == earlier and sorted(p.name for p in tmp_path.iterdir()) == [
+        "truth.jsonl"
+    ]
+
+
 def test_a_truth_file_with_a_line_that_is_not_an_object_is_named(tmp_path):
     from gripstate.hand import ROBOTIQ_3F
     from gripstate.sim.twin import TRUTH_FORMAT, read_truth

@@ -53,7 +53,7 @@ from gripstate.hardware.simulated import (
     SimulatedGripperServer,
 )
 from gripstate.hardware.taxels import PROTOCOL_VERSION, format_line
-from gripstate.sim.twin import GraspTwin, TruthWriter, TwinConfig
+from gripstate.sim.twin import GraspTwin, TruthWriter, TwinConfig, is_truth_file
 
 __all__ = [
     "PhysicsTwinGripper",
@@ -391,8 +391,13 @@ class PhysicsTwinServer:
 
     def start(self) -> PhysicsTwinServer:
         twin = GraspTwin(self.twin_config)
+        backup = None  # an earlier truth that --overwrite replaces: kept until the server runs
         try:
             if self.truth_path is not None:
+                path = Path(self.truth_path)
+                if self.overwrite and is_truth_file(path):
+                    backup = path.with_name(f".{path.name}.old")
+                    os.replace(path, backup)
                 self.truth = TruthWriter(self.truth_path, twin, overwrite=self.overwrite)
             if self.taxels_spec is not None:
                 kind, host, port = self.taxels_spec
@@ -418,7 +423,11 @@ class PhysicsTwinServer:
                 # nothing ran: a header-only truth file would only block the next start
                 Path(self.truth_path).unlink(missing_ok=True)
                 self.truth = None
+            if backup is not None:  # and the earlier truth is back where it was
+                os.replace(backup, self.truth_path)
             raise
+        if backup is not None:
+            backup.unlink(missing_ok=True)
         self._thread = threading.Thread(target=self._pace, name="physics-twin", daemon=True)
         self._thread.start()
         return self

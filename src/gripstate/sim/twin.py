@@ -86,6 +86,7 @@ __all__ = [
     "GraspTwin",
     "FingerState",
     "TruthWriter",
+    "is_truth_file",
     "read_truth",
     "Truth",
     "truth_dataset",
@@ -448,6 +449,12 @@ class TruthWriter:
                 self._f.flush()
                 os.fsync(self._f.fileno())
                 self._f.close()
+
+
+def is_truth_file(path: str | os.PathLike[str]) -> bool:
+    """Whether ``path`` is a file whose first line is a twin truth header."""
+    path = Path(path)
+    return path.is_file() and _header_format(path) == TRUTH_FORMAT
 
 
 def _header_format(path: Path) -> str | None:

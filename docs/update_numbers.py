@@ -190,6 +190,22 @@ def margin(res: dict[str, Any], a: str = "gripstate") -> str:
     return f"{a} minus {b}: " + "; ".join(out)
 
 
+def timing_earlier(res: dict[str, Any]) -> str:
+    """The same cross-validation's training time in an earlier run (``crossval_2026-12-17``,
+    made before later training changes) against this one's: wall time, and each network's
+    CPU seconds as a ratio to today's."""
+    cur, old = res["crossval"]["protocol"], res["crossval_2026-12-17"]["protocol"]
+    ratios = [
+        old["train"][n]["cpu_seconds"] / t["cpu_seconds"]
+        for n, t in cur["train"].items()
+        if n in old["train"]
+    ]
+    return (
+        f"{old['train_wall_seconds'] / 60:.1f} min of wall time, with every network's CPU "
+        f"seconds {min(ratios):.1f} to {max(ratios):.1f} times this run's"
+    )
+
+
 def timing(res: dict[str, Any]) -> str:
     """Measured training CPU time per network, and the wall time it implies at the presets'
     epochs on 2 cores (an extrapolation: CPU time per epoch is constant in full-batch and
@@ -1380,6 +1396,7 @@ RENDERERS: dict[str, tuple[str, Callable[[dict[str, Any]], str]]] = {
     "crossval.protocol": ("crossval", protocol),
     "crossval.margin": ("crossval", margin),
     "crossval.timing": ("crossval", timing),
+    "crossval.timing_earlier": ("docs/results/", timing_earlier),
     "ablation.validation": ("ablation", ablation_validation),
     "ablation.comparison": ("ablation", ablation_comparison),
     "ablation.command": ("ablation", ablation_command),

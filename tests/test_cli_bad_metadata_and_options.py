@@ -5,21 +5,13 @@ from __future__ import annotations
 import json
 
 import pytest
+from cli_testlib import one_error_line
 from typer.testing import CliRunner
 
 from gripstate.cli import app
 from gripstate.dataset import write_dataset
 
 runner = CliRunner()
-
-
-def _one_error_line(result, *needles: str) -> None:
-    assert result.exit_code == 2, result.output
-    assert "Traceback" not in result.output and isinstance(result.exception, SystemExit)
-    lines = [x for x in result.output.splitlines() if x.strip()]
-    assert len(lines) == 1 and lines[0].startswith("error:"), result.output
-    for n in needles:
-        assert n in lines[0], result.output
 
 
 @pytest.mark.parametrize(
@@ -36,14 +28,14 @@ def test_metadata_of_the_wrong_type_is_named(tmp_path, make_synthetic_dataset, c
     meta = json.loads((path / "metadata.json").read_text())
     meta[change[0]] = change[1]
     (path / "metadata.json").write_text(json.dumps(meta))
-    _one_error_line(runner.invoke(app, ["validate", str(path)]), "metadata.json", needle)
+    one_error_line(runner.invoke(app, ["validate", str(path)]), "metadata.json", needle)
 
 
 def test_an_image_size_beyond_the_offscreen_buffer_is_refused_before_rendering(tmp_path):
     args = ["render", "--objects", "mug", "--grasps-per-object", "1", "--out",
             str(tmp_path / "f.png"), "--width", "100000"]  # fmt: skip
-    _one_error_line(runner.invoke(app, args), "--width 100000")
-    _one_error_line(runner.invoke(app, [*args[:-2], "--height", "4", "--tags"]), "--height 4")
+    one_error_line(runner.invoke(app, args), "--width 100000")
+    one_error_line(runner.invoke(app, [*args[:-2], "--height", "4", "--tags"]), "--height 4")
     assert not any(tmp_path.iterdir())
 
 

@@ -11,6 +11,7 @@ import json
 from pathlib import Path
 
 import pytest
+from cli_testlib import one_error_line
 from typer.testing import CliRunner
 
 from gripstate.cli import app
@@ -18,16 +19,6 @@ from gripstate.scripts._common import os_error_line
 from gripstate.training.tune import check_tune_folder
 
 runner = CliRunner()
-
-
-def _one_error_line(result, *needles: str) -> str:
-    assert result.exit_code == 2, result.output
-    assert "Traceback" not in result.output and isinstance(result.exception, SystemExit)
-    lines = [x for x in result.output.splitlines() if x.strip()]
-    assert len(lines) == 1 and lines[0].startswith("error:"), result.output
-    for n in needles:
-        assert n in lines[0], result.output
-    return lines[0]
 
 
 @pytest.fixture()
@@ -48,7 +39,7 @@ def test_live_out_never_replaces_a_users_file(tmp_path, overwrite):
     mine = tmp_path / "notes.txt"
     mine.write_text("precious\n")
     result = runner.invoke(app, _live(mine, *(["--overwrite"] if overwrite else [])))
-    _one_error_line(result, str(mine))
+    one_error_line(result, str(mine))
     assert mine.read_text() == "precious\n"
 
 
@@ -56,13 +47,13 @@ def test_live_out_may_replace_an_earlier_live_output_only_with_overwrite(tmp_pat
     earlier = tmp_path / "lines.jsonl"
     sample = {"grasp": "live-000", "sample": 0, "tick": 0, "estimator": "analytical", "q": {}}
     earlier.write_text(json.dumps(sample) + "\n")
-    _one_error_line(runner.invoke(app, _live(earlier)), "already exists", "--overwrite")
+    one_error_line(runner.invoke(app, _live(earlier)), "already exists", "--overwrite")
     # with --overwrite the file is accepted: the run goes on to the gripper, which is absent
-    line = _one_error_line(runner.invoke(app, _live(earlier, "--overwrite")))
+    line = one_error_line(runner.invoke(app, _live(earlier, "--overwrite")))
     assert "lines.jsonl" not in line
     folder = tmp_path / "a-folder"
     folder.mkdir()
-    _one_error_line(runner.invoke(app, _live(folder)), "is a folder")
+    one_error_line(runner.invoke(app, _live(folder)), "is a folder")
 
 
 def test_mcap_overwrite_replaces_only_gripstates_mcap_files(tmp_path, csv):
@@ -81,7 +72,7 @@ def test_mcap_overwrite_replaces_only_gripstates_mcap_files(tmp_path, csv):
         check_mcap_replaceable(mine)
     result = runner.invoke(app, ["predict", "analytical", str(csv), "--out", str(mine),
                                  "--overwrite"])  # fmt: skip
-    _one_error_line(result, str(mine), "not an MCAP file written by gripstate")
+    one_error_line(result, str(mine), "not an MCAP file written by gripstate")
     assert mine.read_bytes() == b"not an mcap file"
 
 
@@ -105,7 +96,7 @@ def test_tune_writes_only_into_a_new_empty_or_tune_folder(tmp_path, csv):
         check_tune_folder(tmp_path / "file")
     args = ["tune", str(csv), "--trials", "1", "--epochs", "1", "--hidden", "4,4", "--layers",
             "1,1", "--seed", "0", "--quiet", "--test-fraction", "0.34"]  # fmt: skip
-    _one_error_line(runner.invoke(app, [*args, "--out", str(users)]), "not a tune folder")
+    one_error_line(runner.invoke(app, [*args, "--out", str(users)]), "not a tune folder")
     assert (users / "trials.csv").read_text() == "precious\n"
     out = tmp_path / "t"
     assert runner.invoke(app, [*args, "--out", str(out)]).exit_code == 0
@@ -120,12 +111,12 @@ def test_os_errors_are_one_line_naming_the_path(tmp_path, csv):
     result = runner.invoke(
         app, ["predict", "analytical", str(csv), "--out", str(a_file / "p.parquet")]
     )
-    _one_error_line(result, "a-file")
+    one_error_line(result, "a-file")
     result = runner.invoke(
         app, ["simulate", "--objects", "mug", "--grasps-per-object", "1", "--out",
               str(tmp_path / "s"), "--config", str(tmp_path)],
     )  # fmt: skip
-    _one_error_line(result, str(tmp_path), "Is a directory")
+    one_error_line(result, str(tmp_path), "Is a directory")
 
 
 def test_os_error_lines_name_the_output_not_its_temporary_file():

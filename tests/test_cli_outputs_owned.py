@@ -9,6 +9,7 @@ import socket
 
 import numpy as np
 import pytest
+from cli_testlib import one_error_line
 from typer.testing import CliRunner
 
 from gripstate.cli import app
@@ -17,23 +18,13 @@ from gripstate.dataset import DatasetError, write_dataset
 runner = CliRunner()
 
 
-def _one_line(result, *needles: str) -> str:
-    assert result.exit_code == 2, result.output
-    assert "Traceback" not in result.output
-    lines = [x for x in result.output.splitlines() if x.strip()]
-    assert len(lines) == 1 and lines[0].startswith("error: "), result.output
-    for n in needles:
-        assert n in lines[0], result.output
-    return lines[0]
-
-
 def test_tags_render_replaces_only_its_own_sheet_and_images(tmp_path):
     sheet = tmp_path / "sheet.pdf"
     assert runner.invoke(app, ["tags", "render", "--out", str(sheet)]).exit_code == 0
     assert runner.invoke(app, ["tags", "render", "--out", str(sheet), "--overwrite"]).exit_code == 0
     mine = tmp_path / "notes.pdf"
     mine.write_text("my own notes")
-    _one_line(runner.invoke(app, ["tags", "render", "--out", str(mine), "--overwrite"]),
+    one_error_line(runner.invoke(app, ["tags", "render", "--out", str(mine), "--overwrite"]),
               "not a tag sheet gripstate wrote")  # fmt: skip
     assert mine.read_text() == "my own notes"
     pngs = tmp_path / "pngs"
@@ -42,7 +33,7 @@ def test_tags_render_replaces_only_its_own_sheet_and_images(tmp_path):
     assert runner.invoke(app, args).exit_code == 0  # its own images: replaced
     first = sorted(pngs.iterdir())[0]
     first.write_bytes(b"a photo of mine")
-    _one_line(runner.invoke(app, args), first.name, "not a tag image gripstate wrote")
+    one_error_line(runner.invoke(app, args), first.name, "not a tag image gripstate wrote")
     assert first.read_bytes() == b"a photo of mine"
 
 
@@ -54,7 +45,7 @@ def test_tags_init_does_not_reset_a_calibrated_layout(tmp_path):
     d["calibration"] = {"source": "known pose"}
     d["tags"][1]["offset_deg"] = 19.96
     path.write_text(json.dumps(d))
-    _one_line(runner.invoke(app, ["tags", "init", "--out", str(path), "--overwrite"]),
+    one_error_line(runner.invoke(app, ["tags", "init", "--out", str(path), "--overwrite"]),
               "a calibrated tag layout")  # fmt: skip
     assert json.loads(path.read_text())["tags"][1]["offset_deg"] == 19.96
 
@@ -117,13 +108,13 @@ def test_a_binary_file_where_json_is_expected_is_named(tmp_path):
         ["twin-dataset", str(blob), "--out", str(tmp_path / "x")],
         ["tags", "render", "--tags", str(blob), "--out", str(tmp_path / "y.pdf")],
     ):
-        _one_line(runner.invoke(app, args), "s.bag: not a text file")  # fmt: skip
+        one_error_line(runner.invoke(app, args), "s.bag: not a text file")  # fmt: skip
 
 
 def test_an_output_under_a_regular_file_names_that_file(tmp_path):
     f = tmp_path / "foo.txt"
     f.write_text("x")
-    _one_line(runner.invoke(app, ["tags", "render", "--out", str(f / "x")]),
+    one_error_line(runner.invoke(app, ["tags", "render", "--out", str(f / "x")]),
               "foo.txt: is a file, where the output")  # fmt: skip
     assert f.read_text() == "x"
 
@@ -200,7 +191,7 @@ def test_live_refuses_a_leftover_mcap_part_before_it_opens_anything(tmp_path):
     args = ["live", "--gripper", "tcp://127.0.0.1:1", "--taxels", "none", "--mcap",
             str(tmp_path / "x.mcap"), "--record", str(tmp_path / "rec"), "--out",
             str(tmp_path / "o.jsonl")]  # fmt: skip
-    _one_line(runner.invoke(app, args), "x.mcap.part: already exists")
+    one_error_line(runner.invoke(app, args), "x.mcap.part: already exists")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["x.mcap.part"]  # no journal, no --out
 
 

@@ -4,6 +4,7 @@ line naming the option, with exit status 2, like every other bad input; help sta
 from __future__ import annotations
 
 import pytest
+from cli_testlib import one_error_line
 from typer.testing import CliRunner
 
 from gripstate.cli import app
@@ -36,16 +37,6 @@ def test_help_is_still_a_page_and_succeeds():
     assert "Commands" in bare.output and "train" in bare.output
 
 
-def _one_line(result, *needles: str) -> str:
-    assert result.exit_code == 2, result.output
-    assert "Traceback" not in result.output
-    lines = [x for x in result.output.splitlines() if x.strip()]
-    assert len(lines) == 1 and lines[0].startswith("error: "), result.output
-    for n in needles:
-        assert n in lines[0], result.output
-    return lines[0]
-
-
 @pytest.mark.parametrize(
     "args, needles",
     [(["train", "d", "--out", "r", "--split-seed", "-1"], ["'--split-seed'"]),
@@ -76,7 +67,7 @@ def _one_line(result, *needles: str) -> str:
 def test_a_value_out_of_range_names_its_option_before_any_work(tmp_path, args, needles):
     args = [str(tmp_path / a) if a in ("d", "r", "t", "s", "e", "rec", "truth", "o") else a
             for a in args]  # fmt: skip
-    _one_line(runner.invoke(app, args), *needles)
+    one_error_line(runner.invoke(app, args), *needles)
     assert not any(tmp_path.iterdir())  # nothing written
 
 
@@ -87,7 +78,7 @@ def test_resume_and_overwrite_together_are_refused(tmp_path, make_synthetic_data
     data = write_dataset(ds.frame, tmp_path / "d", ds.metadata)
     for args in (["train", str(data), "--out", str(tmp_path / "r")],
                  ["simulate", "--out", str(tmp_path / "s"), "--objects", "mug"]):  # fmt: skip
-        _one_line(runner.invoke(app, [*args, "--resume", "--overwrite"]), "not both")
+        one_error_line(runner.invoke(app, [*args, "--resume", "--overwrite"]), "not both")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["d"]
 
 
@@ -101,12 +92,12 @@ def test_an_unknown_example_grasp_is_refused_with_or_without_figures(
     base = ["evaluate", "--data", str(data), "--estimator", "analytical", "--out",
             str(tmp_path / "e"), "--example-grasp", "nosuch"]  # fmt: skip
     for extra in ([], ["--no-figures"]):
-        _one_line(runner.invoke(app, [*base, *extra]), "example_grasp 'nosuch'")
+        one_error_line(runner.invoke(app, [*base, *extra]), "example_grasp 'nosuch'")
     assert not (tmp_path / "e").exists()
 
 
 def test_live_checks_its_urdf_limit_policy_without_mcap():
-    _one_line(runner.invoke(app, ["live", "-t", "none", "--urdf-limits", "bogus"]),
+    one_error_line(runner.invoke(app, ["live", "-t", "none", "--urdf-limits", "bogus"]),
               "--urdf-limits 'bogus'")  # fmt: skip
 
 
@@ -122,7 +113,7 @@ def test_a_simulation_config_of_the_wrong_type_is_named(tmp_path, config, needle
 
     path = tmp_path / "c.json"
     path.write_text(json.dumps(config))
-    _one_line(runner.invoke(app, ["simulate", "--config", str(path), "--out",
+    one_error_line(runner.invoke(app, ["simulate", "--config", str(path), "--out",
                                   str(tmp_path / "s")]), "c.json", needle)  # fmt: skip
     assert not (tmp_path / "s").exists()
 
@@ -143,7 +134,7 @@ def test_tune_leaves_no_folder_when_its_storage_cannot_be_opened(
     for storage in ([], ["--storage", "postgresql://h/db"]):
         out = tmp_path / "nested" / "t"
         args = ["tune", str(data), "--out", str(out), "--trials", "1", "--quiet", *storage]
-        _one_line(runner.invoke(app, args), "cannot open study")
+        one_error_line(runner.invoke(app, args), "cannot open study")
         assert not (tmp_path / "nested").exists()  # no empty folders left behind
 
 

@@ -14,6 +14,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from cli_testlib import one_error_line
 from typer.testing import CliRunner
 
 from gripstate.cli import app
@@ -30,15 +31,6 @@ def _reproduce(out: Path, csv: Path, *extra: str) -> list[str]:
 def _evaluate(out: Path, csv: Path, *extra: str) -> list[str]:
     return ["evaluate", "--data", str(csv), "--folds", "2", "--out", str(out), "--no-figures",
             "--bootstrap", "20", *extra]  # fmt: skip
-
-
-def _assert_refused(result, *needles: str) -> None:
-    assert result.exit_code == 2, result.output
-    assert "Traceback" not in result.output and isinstance(result.exception, SystemExit)
-    lines = [line for line in result.output.splitlines() if line.strip()]
-    assert len(lines) == 1 and lines[0].startswith("error:"), result.output
-    for n in needles:
-        assert n in lines[0], result.output
 
 
 def _tree(path: Path) -> dict[str, bytes]:
@@ -88,7 +80,7 @@ def _users_folder(tmp_path: Path) -> Path:
 def test_reproduce_refuses_a_users_folder(earlier, tmp_path, flags, folds):
     precious = _users_folder(tmp_path)
     result = runner.invoke(app, _reproduce(precious, earlier["csv"], *folds, *flags))
-    _assert_refused(result, str(precious), "not an output folder of gripstate reproduce")
+    one_error_line(result, str(precious), "not an output folder of gripstate reproduce")
     assert _tree(precious) == {"notes.txt": b"my notes\n"}
 
 
@@ -96,7 +88,7 @@ def test_reproduce_refuses_a_users_folder(earlier, tmp_path, flags, folds):
 def test_evaluate_folds_refuses_a_users_folder(earlier, tmp_path, flags):
     precious = _users_folder(tmp_path)
     result = runner.invoke(app, _evaluate(precious, earlier["csv"], *flags))
-    _assert_refused(result, str(precious), "not an output folder of gripstate evaluate")
+    one_error_line(result, str(precious), "not an output folder of gripstate evaluate")
     assert _tree(precious) == {"notes.txt": b"my notes\n"}
 
 
@@ -105,7 +97,7 @@ def test_reproduce_without_overwrite_refuses_its_own_earlier_job(earlier, tmp_pa
     out = _copy(earlier[job], tmp_path)
     before = _tree(out)
     result = runner.invoke(app, _reproduce(out, earlier["csv"], "--folds", "2"))
-    _assert_refused(result, "already holds the output of gripstate reproduce", "--overwrite")
+    one_error_line(result, "already holds the output of gripstate reproduce", "--overwrite")
     assert _tree(out) == before
 
 
@@ -129,7 +121,7 @@ def test_reproduce_refuses_its_job_holding_a_users_file(earlier, tmp_path, job, 
     (out / "runs" / "notes.txt").write_text("mine")
     before = _tree(out)
     result = runner.invoke(app, _reproduce(out, earlier["csv"], "--folds", "2", *flags))
-    _assert_refused(result, "'runs/notes.txt'", "gripstate reproduce did not write")
+    one_error_line(result, "'runs/notes.txt'", "gripstate reproduce did not write")
     assert _tree(out) == before
 
 
@@ -137,7 +129,7 @@ def test_reproduce_refuses_another_commands_output(earlier, tmp_path):
     out = _copy(earlier["evaluate"], tmp_path)
     before = _tree(out)
     result = runner.invoke(app, _reproduce(out, earlier["csv"], "--folds", "2", "--overwrite"))
-    _assert_refused(result, "holds the output of gripstate evaluate --folds")
+    one_error_line(result, "holds the output of gripstate evaluate --folds")
     assert _tree(out) == before
 
 
@@ -146,14 +138,14 @@ def test_evaluate_folds_refuses_a_reproduce_job(earlier, tmp_path, job):
     out = _copy(earlier[job], tmp_path)
     before = _tree(out)
     result = runner.invoke(app, _evaluate(out, earlier["csv"], "--overwrite"))
-    _assert_refused(result, "holds the output of gripstate reproduce, not of gripstate evaluate")
+    one_error_line(result, "holds the output of gripstate reproduce, not of gripstate evaluate")
     assert _tree(out) == before
 
 
 def test_evaluate_folds_overwrite_replaces_its_own_and_refuses_without(earlier, tmp_path):
     out = _copy(earlier["evaluate"], tmp_path)
     before = _tree(out)
-    _assert_refused(runner.invoke(app, _evaluate(out, earlier["csv"])), "--overwrite")
+    one_error_line(runner.invoke(app, _evaluate(out, earlier["csv"])), "--overwrite")
     assert _tree(out) == before
     (out / "report" / "old.md").write_text("an older report")
     result = runner.invoke(app, _evaluate(out, earlier["csv"], "--overwrite"))
@@ -163,7 +155,7 @@ def test_evaluate_folds_overwrite_replaces_its_own_and_refuses_without(earlier, 
     (out / "notes.txt").write_text("mine")  # now it holds a user's file: refused, kept
     before = _tree(out)
     result = runner.invoke(app, _evaluate(out, earlier["csv"], "--overwrite"))
-    _assert_refused(result, "'notes.txt'", "gripstate evaluate did not write")
+    one_error_line(result, "'notes.txt'", "gripstate evaluate did not write")
     assert _tree(out) == before
 
 
@@ -176,7 +168,7 @@ def test_evaluate_folds_resume_refuses_a_single_split_evaluation(earlier, tmp_pa
     assert runner.invoke(app, one).exit_code == 0
     before = _tree(out)
     result = runner.invoke(app, _evaluate(out, earlier["csv"], "--resume"))
-    _assert_refused(result, "--resume", "nothing to resume", "--overwrite")
+    one_error_line(result, "--resume", "nothing to resume", "--overwrite")
     assert _tree(out) == before
 
 
@@ -188,7 +180,7 @@ def test_overwrite_refuses_to_delete_its_own_input(earlier, tmp_path):
     data = out / "report" / "mine.csv"
     before = _tree(out)
     result = runner.invoke(app, _evaluate(out, data, "--overwrite"))
-    _assert_refused(result, "the input lies inside --out")
+    one_error_line(result, "the input lies inside --out")
     assert _tree(out) == before
 
 
@@ -199,7 +191,7 @@ def test_a_file_as_out_is_refused(earlier, tmp_path, command):
     build = _reproduce if command == "reproduce" else _evaluate
     extra = ["--folds", "2"] if command == "reproduce" else []
     result = runner.invoke(app, build(target, earlier["csv"], *extra, "--overwrite"))
-    _assert_refused(result, "exists and is not a folder")
+    one_error_line(result, "exists and is not a folder")
     assert target.read_text() == "mine"
 
 
@@ -207,5 +199,5 @@ def test_resume_and_overwrite_together_are_refused(earlier, tmp_path):
     out = _copy(earlier["folds"], tmp_path)
     before = _tree(out)
     args = _reproduce(out, earlier["csv"], "--folds", "2", "--overwrite", "--resume")
-    _assert_refused(runner.invoke(app, args), "not both")
+    one_error_line(runner.invoke(app, args), "not both")
     assert _tree(out) == before

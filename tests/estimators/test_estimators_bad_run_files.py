@@ -6,20 +6,12 @@ import json
 import shutil
 
 import pytest
+from cli_testlib import one_error_line
 from typer.testing import CliRunner
 
 from gripstate.cli import app
 
 runner = CliRunner()
-
-
-def _one_error_line(result, *needles: str) -> None:
-    assert result.exit_code == 2, result.output
-    assert "Traceback" not in result.output and isinstance(result.exception, SystemExit)
-    lines = [x for x in result.output.splitlines() if x.strip()]
-    assert len(lines) == 1 and lines[0].startswith("error:"), result.output
-    for n in needles:
-        assert n in lines[0], result.output
 
 
 @pytest.mark.parametrize("field", ["inputs", "training", "outputs"])
@@ -31,7 +23,7 @@ def test_a_config_field_of_the_wrong_type_is_named(tiny_runs, tiny_data, tmp_pat
     cfg[field] = "garbage"
     (run / "config.json").write_text(json.dumps(cfg))
     result = runner.invoke(app, ["predict", str(run), str(data), "--out", str(tmp_path / "p")])
-    _one_error_line(result, "config.json", f"field {field!r}", "expected an object")
+    one_error_line(result, "config.json", f"field {field!r}", "expected an object")
 
 
 @pytest.mark.parametrize(
@@ -47,9 +39,9 @@ def test_predict_grasps_test_checks_the_split_file(tiny_runs, tiny_data, tmp_pat
     result = runner.invoke(
         app, ["predict", str(run), str(data), "--out", str(tmp_path / "p"), "--grasps", "test"]
     )
-    _one_error_line(result, "split.json", needle)
+    one_error_line(result, "split.json", needle)
     (run / "split.json").unlink()
     result = runner.invoke(
         app, ["predict", str(run), str(data), "--out", str(tmp_path / "q"), "--grasps", "test"]
     )
-    _one_error_line(result, "split.json: missing")
+    one_error_line(result, "split.json: missing")

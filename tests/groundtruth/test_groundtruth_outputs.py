@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 
 import pytest
+from cli_testlib import one_error_line
 from typer.testing import CliRunner
 
 from gripstate.cli import app
@@ -18,23 +19,14 @@ from gripstate.groundtruth.qa import check_report_folder
 runner = CliRunner()
 
 
-def _one_error_line(result, *needles: str) -> None:
-    assert result.exit_code == 2, result.output
-    assert "Traceback" not in result.output and isinstance(result.exception, SystemExit)
-    lines = [x for x in result.output.splitlines() if x.strip()]
-    assert len(lines) == 1 and lines[0].startswith("error:"), result.output
-    for n in needles:
-        assert n in lines[0], result.output
-
-
 def test_render_tags_overwrite_keeps_a_folder_it_did_not_write(tmp_path):
     folder = tmp_path / "rig"
     (folder / "truth").mkdir(parents=True)
     (folder / "truth" / "mug-1.csv").write_text("precious\n")
     args = ["render", "--objects", "mug", "--grasps-per-object", "1", "--out", str(folder),
             "--tags", "--max-frames", "2"]  # fmt: skip
-    _one_error_line(runner.invoke(app, args), "not empty", "--overwrite")
-    _one_error_line(runner.invoke(app, [*args, "--overwrite"]), "not a finished")
+    one_error_line(runner.invoke(app, args), "not empty", "--overwrite")
+    one_error_line(runner.invoke(app, [*args, "--overwrite"]), "not a finished")
     assert (folder / "truth" / "mug-1.csv").read_text() == "precious\n"
     assert sorted(p.name for p in folder.rglob("*")) == ["mug-1.csv", "truth"]
 
@@ -46,11 +38,11 @@ def test_tags_render_pngs_refuses_images_already_there(tmp_path):
     names = sorted(p.name for p in out.iterdir())
     mine = out / names[0]
     mine.write_bytes(b"my photo")
-    _one_error_line(runner.invoke(app, ["tags", "render", "--out", str(out)]), "--overwrite")
+    one_error_line(runner.invoke(app, ["tags", "render", "--out", str(out)]), "--overwrite")
     assert mine.read_bytes() == b"my photo"
     # --overwrite replaces the images tags render wrote, never a file of the user's
     result = runner.invoke(app, ["tags", "render", "--out", str(out), "--overwrite"])
-    _one_error_line(result, "not a tag image gripstate wrote")
+    one_error_line(result, "not a tag image gripstate wrote")
     assert mine.read_bytes() == b"my photo"
     mine.unlink()
     result = runner.invoke(app, ["tags", "render", "--out", str(out), "--overwrite"])
@@ -89,6 +81,6 @@ def test_label_checks_the_report_folder_before_labelling(tmp_path):
     labelled = str(tmp_path / "labelled")
     args = ["label", str(nothing), "--frames", str(nothing), "--camera", str(nothing),
             "--tags", str(nothing), "--out", labelled, "--report", str(users)]  # fmt: skip
-    _one_error_line(runner.invoke(app, args), "--report", "not a label QA report")
+    one_error_line(runner.invoke(app, args), "--report", "not a label QA report")
     assert (users / "summary.json").read_text() == '{"mine": 1}'
     assert not (tmp_path / "labelled").exists()

@@ -59,6 +59,9 @@ def summarise(m: dict[str, Any], command: str) -> dict[str, Any]:
             {k: f[k] for k in ("id", "claim", "status", "summary")} for f in m["findings"]
         ],
         "seconds": m["seconds"],
+        # when the evaluation ran and with what: a reader can tell an old table from the code
+        "created_utc": m.get("created_utc"),
+        "versions": m.get("versions"),
     }
 
 

@@ -159,17 +159,18 @@ def findings(res: dict[str, Any]) -> str:
 
 def protocol(res: dict[str, Any]) -> str:
     p, d = res["protocol"] or {}, res["dataset"]
+    when = f" (run on {res['created_utc'][:10]})" if res.get("created_utc") else ""
     if p.get("kind") == "cross-validation":
         what = "objects" if p.get("by_object") else "grasps"
         t = p.get("train_wall_seconds")
         return (
-            f"`{res['command']}`: {d['n_grasps']} grasps of {d['n_objects']} objects, "
+            f"`{res['command']}`{when}: {d['n_grasps']} grasps of {d['n_objects']} objects, "
             f"{p['folds']} folds of whole {what}, {p['seeds']} seed(s); training "
             f"{t / 60:.1f} min wall with {p.get('workers')} worker(s) x "
             f"{p.get('threads_per_worker')} thread(s); intervals: BCa bootstrap over "
             f"{res['config']['cluster']}s, {res['config']['n_bootstrap']} resamples"
         )
-    return f"`{res['command']}`: {d['n_grasps']} test grasps of {d['n_objects']} objects"
+    return f"`{res['command']}`{when}: {d['n_grasps']} test grasps of {d['n_objects']} objects"
 
 
 def margin(res: dict[str, Any], a: str = "gripstate") -> str:

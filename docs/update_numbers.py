@@ -62,10 +62,13 @@ def summarise(metrics: dict[str, Any], command: str) -> dict[str, Any]:
             .get("train", {})
             .get("epochs"),
         }
+    protocol = dict(metrics.get("protocol") or {}) or None
+    if protocol and protocol.get("folds_file"):  # a path of the machine that ran it
+        protocol["folds_file"] = Path(protocol["folds_file"]).name  # the name inside --out
     return {
         "command": command,
         "schema_version": metrics["schema_version"],
-        "protocol": metrics.get("protocol"),
+        "protocol": protocol,
         "dataset": {k: metrics["dataset"][k] for k in ("n_grasps", "n_objects", "n_samples")},
         "config": {k: metrics["config"][k] for k in ("n_bootstrap", "confidence", "cluster")},
         "joints": metrics["joints"],
@@ -80,6 +83,9 @@ def summarise(metrics: dict[str, Any], command: str) -> dict[str, Any]:
             {k: f[k] for k in ("id", "claim", "status", "summary")} for f in metrics["findings"]
         ],
         "seconds": metrics.get("seconds"),
+        # when the evaluation ran and with what: a reader can tell an old table from the code
+        "created_utc": metrics.get("created_utc"),
+        "versions": metrics.get("versions"),
     }
 
 
@@ -1486,7 +1492,8 @@ def main() -> int:
         name, src = a.add
         m = json.loads(Path(src).read_text(encoding="utf-8"))
         RESULTS.mkdir(parents=True, exist_ok=True)
-        (RESULTS / f"{name}.json").write_text(json.dumps(summarise(m, a.command), indent=1) + "\n")
+        text = json.dumps(summarise(m, a.command), indent=1) + "\n"
+        (RESULTS / f"{name}.json").write_text(text, encoding="utf-8")
         return 0
     if a.check:
         bad = mismatches()

@@ -41,7 +41,7 @@ def config_from_dict(cls: type[T], d: Any, source: str) -> T:
 # the annotation (a string, under ``from __future__ import annotations``) -> what a JSON value
 # of it may be; other annotations (nested configs, tuples) are checked by their own classes
 _SCALARS: dict[str, tuple[str, Any]] = {
-    "bool": ("true or false", lambda v: isinstance(v, (bool, np.bool_))),
+    "bool": ("true or false", lambda v: _is_bool(v)),
     "int": ("an integer", lambda v: isinstance(v, numbers.Integral) and not _is_bool(v)),
     "float": ("a number", lambda v: isinstance(v, numbers.Real) and not _is_bool(v)),
     "str": ("a string", lambda v: isinstance(v, str)),

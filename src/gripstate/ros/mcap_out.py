@@ -67,6 +67,27 @@ def check_mcap_replaceable(path: str | Path) -> None:
         )
 
 
+def _part_in_the_way(part: Path) -> ValueError:
+    return ValueError(
+        f"{part}: already exists (the partial file of a session that was killed? "
+        "`mcap recover` restores it; or move it away); nothing was changed"
+    )
+
+
+def check_mcap_output(path: str | Path, overwrite: bool) -> None:
+    """Raise ``ValueError`` unless :class:`McapSink` may write ``path``: no ``FILE.part``
+    beside it (a killed session's file to recover, or a user's), and ``path`` free or, with
+    ``overwrite``, an MCAP file gripstate wrote (:func:`check_mcap_replaceable`). Reads only."""
+    path = Path(path)
+    part = path.with_name(path.name + ".part")
+    if part.exists() or part.is_symlink():
+        raise _part_in_the_way(part)
+    if path.exists() and not overwrite:
+        raise ValueError(f"{path}: already exists (pass --overwrite)")
+    if overwrite:
+        check_mcap_replaceable(path)
+
+
 class McapSink:
     """A live-loop sink (``write(record)``, ``close()``) and a plain writer (:meth:`write_sample`).
 
@@ -96,10 +117,7 @@ class McapSink:
         from mcap.writer import CompressionType, Writer
 
         self.path = Path(path)
-        if self.path.exists() and not overwrite:
-            raise ValueError(f"{self.path}: already exists (pass --overwrite)")
-        if overwrite:
-            check_mcap_replaceable(self.path)  # now, not at close
+        check_mcap_output(self.path, overwrite)  # now, not at close
         self.encoder = SampleEncoder(hand, prefix, limit_policy, topics or Topics())
         self.hand = hand
         self.scissor_counts = scissor_counts
@@ -107,13 +125,10 @@ class McapSink:
         self.provenance = dict(provenance or {})
         self.part = self.path.with_name(self.path.name + ".part")
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        try:  # exclusive: a .part there is a killed session's file to recover, or a user's
+        try:  # exclusive: one made since the check above is not overwritten either
             self._file = open(self.part, "xb")  # noqa: SIM115 - closed in close()
         except FileExistsError:
-            raise ValueError(
-                f"{self.part}: already exists (the partial file of a session that was killed? "
-                "`mcap recover` restores it; or move it away); nothing was changed"
-            ) from None
+            raise _part_in_the_way(self.part) from None
         self._writer = Writer(self._file, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
         from importlib.metadata import version
 

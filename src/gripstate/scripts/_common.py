@@ -80,17 +80,15 @@ def error_line(e: BaseException | str) -> str:
 
 
 @contextlib.contextmanager
-def user_errors() -> Iterator[None]:
-    """Turn expected errors (bad input) into a one-message exit with status 2."""
+def user_errors(*also: type[BaseException]) -> Iterator[None]:
+    """Turn expected errors (bad input; an OS error: unreadable input, unwritable output, a
+    folder where a file goes; and the types in ``also``) into one line with exit status 2."""
     from gripstate.dataset.schema import DatasetError
     from gripstate.hand import HandError
 
     try:
         yield
-    except (DatasetError, HandError, ValueError) as e:
-        console.print(f"[bold red]error:[/] {escape(error_line(e))}", highlight=False)
-        raise typer.Exit(2) from None
-    except OSError as e:  # unreadable input, unwritable output, a folder where a file goes
+    except (DatasetError, HandError, ValueError, OSError, *also) as e:
         console.print(f"[bold red]error:[/] {escape(error_line(e))}", highlight=False)
         raise typer.Exit(2) from None
 

@@ -315,7 +315,7 @@ def tags_render(
         info.add_text("Software", TAG_PNG_SOFTWARE)
         with sigterm_interrupts():  # no half-written temporary file on SIGTERM
             _write_tag_pngs(layout, png, dpi, info)
-    printed = 8 * layout_px_per_bit(layout, dpi) / dpi * 25.4
+    printed = 8 * _px_per_bit(layout.size_of(layout.tags[-1].id), dpi) / dpi * 25.4
     console.print(
         f"[green]{out}[/]: {len(layout.tags)} tags; print at {dpi} dpi, no scaling (black "
         f"square {printed:.2f} mm for the last one, a whole number of dots; for the exact size "
@@ -323,9 +323,9 @@ def tags_render(
     )
 
 
-def layout_px_per_bit(layout, dpi: int) -> int:  # noqa: ANN001 - a TagLayout
-    """Pixels per tag bit of the last tag at ``dpi`` (a whole number of dots)."""
-    return max(1, round(layout.size_of(layout.tags[-1].id) / 0.0254 * dpi / 8))
+def _px_per_bit(size_m: float, dpi: int) -> int:
+    """Printer dots per tag bit of a tag whose black square is ``size_m`` (8 bits across)."""
+    return max(1, round(size_m / 0.0254 * dpi / 8))
 
 
 def _write_tag_pngs(layout, png, dpi: int, info) -> None:  # noqa: ANN001
@@ -335,9 +335,7 @@ def _write_tag_pngs(layout, png, dpi: int, info) -> None:  # noqa: ANN001
     from gripstate.groundtruth.apriltag import tag_image
 
     for t in layout.tags:
-        size_m = layout.size_of(t.id)
-        px_per_bit = max(1, round(size_m / 0.0254 * dpi / 8))
-        img = tag_image(t.id, px_per_bit=px_per_bit, margin_bits=1)
+        img = tag_image(t.id, px_per_bit=_px_per_bit(layout.size_of(t.id), dpi), margin_bits=1)
         with atomic_output(png(t)) as tmp:  # PNG pHYs keeps the print size
             Image.fromarray(img).save(tmp, format="PNG", dpi=(dpi, dpi), pnginfo=info)
 
@@ -432,9 +430,9 @@ def _parse_pose(specs: list[str], hand: Hand) -> np.ndarray:
     """(F, J) degrees from '--pose-deg' values ('3,0,-3' or 'A:3,0,-3')."""
     import numpy as np
 
-    q = np.zeros((hand.n_fingers, hand.n_joints))
     from gripstate.dataset.schema import JOINT_LIMIT_MARGIN_RAD
 
+    q = np.zeros((hand.n_fingers, hand.n_joints))
     # (F, J) deg, with the dataset contract's margin beyond the limits (a protractor's -0.3)
     margin = np.degrees(JOINT_LIMIT_MARGIN_RAD)
     lo = np.degrees(hand.lower_rad()) - margin

@@ -15,14 +15,13 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import typer
-from rich.markup import escape
 
 from gripstate.scripts._common import (
     console,
-    error_line,
     non_negative_float,
     positive_float,
     redact,
+    user_errors,
 )
 
 DEFAULT_GRIPPER = "tcp://192.168.1.11:502"
@@ -45,22 +44,16 @@ TimeoutOpt = typer.Option(
 
 @contextlib.contextmanager
 def hardware_errors() -> Iterator[None]:
-    """Bad addresses, unreachable gripper, faults, bad taxel lines: one message, exit 2."""
+    """Bad addresses, unreachable gripper, faults, bad taxel lines: one message, exit 2
+    (:func:`~gripstate.scripts._common.user_errors`, with the gripper's own errors)."""
     import logging
 
-    from gripstate.dataset.schema import DatasetError
     from gripstate.hardware.robotiq import GripperError
 
     # pymodbus logs connection failures itself; our errors already say what went wrong.
     logging.getLogger("pymodbus.logging").setLevel(logging.CRITICAL)
-    try:
+    with user_errors(GripperError):
         yield
-    except (GripperError, DatasetError, ValueError, TimeoutError) as e:
-        console.print(f"[bold red]error:[/] {escape(error_line(e))}", highlight=False)
-        raise typer.Exit(2) from None
-    except OSError as e:
-        console.print(f"[bold red]error:[/] {escape(error_line(e))}", highlight=False)
-        raise typer.Exit(2) from None
 
 
 _LIVE_LINE_KEYS = frozenset({"grasp", "sample", "tick", "estimator", "q"})
@@ -510,18 +503,9 @@ def live(
         if out is not None:
             _check_lines_output(out, overwrite)
         if mcap is not None:  # before the journal and --out are opened: nothing left behind
-            from gripstate.ros.mcap_out import check_mcap_replaceable
+            from gripstate.ros.mcap_out import check_mcap_output
 
-            part = mcap.with_name(mcap.name + ".part")
-            if part.exists():
-                raise ValueError(
-                    f"{part}: already exists (the partial file of a session that was killed? "
-                    "`mcap recover` restores it; or move it away); nothing was changed"
-                )
-            if mcap.exists() and not overwrite:
-                raise ValueError(f"{mcap}: already exists (pass --overwrite)")
-            if mcap.exists():
-                check_mcap_replaceable(mcap)
+            check_mcap_output(mcap, overwrite)
         if record is not None and journal_path(record).exists():
             raise ValueError(
                 f"{journal_path(record)}: the journal of an unfinished recording is in the way; "

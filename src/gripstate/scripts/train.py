@@ -171,10 +171,10 @@ def predict(
     from gripstate.provenance import versions
 
     with user_errors():
-        if overwrite and out.suffix.lower() == ".mcap":
-            from gripstate.ros.mcap_out import check_mcap_replaceable
+        if out.suffix.lower() == ".mcap":  # before predicting: what McapSink will refuse
+            from gripstate.ros.mcap_out import check_mcap_output
 
-            check_mcap_replaceable(out)  # an earlier predict's or live's joint states
+            check_mcap_output(out, overwrite)  # an earlier predict's or live's joint states
         elif overwrite:
             check_replaceable(out, PREDICT_GENERATOR)
         ds = load_dataset(dataset, require_truth=False)

@@ -665,7 +665,7 @@ def truth_dataset(
     idx = np.flatnonzero(keep)
     if idx.size < 2:
         span = f"{tt[0]:.3f}..{tt[-1]:.3f}" if tt.size else "none"
-        want = f"{start_time if start_time is not None else '-'}..{end_time or '-'}"
+        want = "..".join("-" if x is None else str(x) for x in (start_time, end_time))
         raise DatasetError(
             "twin truth: fewer than 2 taxel samples in the "
             f"requested time span (Unix s {want}; the truth's samples span {span}): is it this "
